@@ -62,38 +62,23 @@ const EVENTS_AT: usize = 10;
 
 /// The HID report descriptor: one vendor application collection with an input report of 17 data bytes and an
 /// output report of 7, each byte an opaque 0..=255 field (the layout above gives them meaning).
+#[rustfmt::skip]
 pub const REPORT_DESCRIPTOR: [u8; 31] = [
-    0x06,
-    (VENDOR_USAGE_PAGE & 0xFF) as u8,
-    (VENDOR_USAGE_PAGE >> 8) as u8, // Usage Page (vendor), 2 bytes
-    0x09,
-    CONTROLLER_USAGE as u8, // Usage (controller)
-    0xA1,
-    0x01, // Collection (Application)
-    0x15,
-    0x00, //   Logical Minimum (0)
-    0x26,
-    0xFF,
-    0x00, //   Logical Maximum (255), 2 bytes so it stays positive
-    0x75,
-    0x08, //   Report Size (8 bits)
-    0x85,
-    INPUT_REPORT_ID, //   Report ID (input)
-    0x09,
-    0x02, //   Usage (input data)
-    0x95,
-    (INPUT_REPORT_LEN - 1) as u8, //   Report Count (data bytes after the id)
-    0x81,
-    0x02, //   Input (Data, Variable, Absolute)
-    0x85,
-    OUTPUT_REPORT_ID, //   Report ID (output)
-    0x09,
-    0x03, //   Usage (output data)
-    0x95,
-    (OUTPUT_REPORT_LEN - 1) as u8, //   Report Count
-    0x91,
-    0x02, //   Output (Data, Variable, Absolute)
-    0xC0, // End Collection
+    0x06, (VENDOR_USAGE_PAGE & 0xFF) as u8, (VENDOR_USAGE_PAGE >> 8) as u8, // Usage Page (vendor), 2 bytes
+    0x09, CONTROLLER_USAGE as u8,          // Usage (controller)
+    0xA1, 0x01,                            // Collection (Application)
+    0x15, 0x00,                            //   Logical Minimum (0)
+    0x26, 0xFF, 0x00,                      //   Logical Maximum (255), 2 bytes so it stays positive
+    0x75, 0x08,                            //   Report Size (8 bits)
+    0x85, INPUT_REPORT_ID,                 //   Report ID (input)
+    0x09, 0x02,                            //   Usage (input data)
+    0x95, (INPUT_REPORT_LEN - 1) as u8,    //   Report Count (data bytes after the id)
+    0x81, 0x02,                            //   Input (Data, Variable, Absolute)
+    0x85, OUTPUT_REPORT_ID,                //   Report ID (output)
+    0x09, 0x03,                            //   Usage (output data)
+    0x95, (OUTPUT_REPORT_LEN - 1) as u8,   //   Report Count
+    0x91, 0x02,                            //   Output (Data, Variable, Absolute)
+    0xC0,                                  // End Collection
 ];
 
 /// What the booth is doing, as the ring shows it.

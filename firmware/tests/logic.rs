@@ -148,7 +148,7 @@ impl Bench {
     fn run(&mut self, until: u32, raw: u8, host: Option<OutputReport>) {
         while self.t < until {
             self.t += 1;
-            if let Some(report) = host.filter(|_| self.t % 500 == 0) {
+            if let Some(report) = host.filter(|_| self.t.is_multiple_of(500)) {
                 self.c.on_output_report(&report.encode(), self.t).unwrap();
             }
             self.c.step(self.t, raw);
