@@ -97,7 +97,10 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         camera: CameraModel::Webcam720p,
         out_dir: "out/eval".into(),
         label: String::new(),
+        geometry: None,
+        signals: lifelike_core::geometry::Signals::default(),
     };
+    let mut geometry: Option<String> = None;
     let mut out = None;
     let mut it = args.iter();
     while let Some(flag) = it.next() {
@@ -120,9 +123,21 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
                 }
             }
             "--out" => out = Some(value()?),
+            "--geometry" => geometry = Some(value()?),
+            "--no-depth" => options.signals.depth = false,
+            "--no-thickness" => options.signals.prior_thickness = false,
             other => return Err(format!("unknown option {other}\n{USAGE}")),
         }
     }
+    options.geometry = match geometry.as_deref() {
+        None if options.profile == Profile::Small => lifelike_core::geometry::GeometryProfile::named("ci"),
+        None => lifelike_core::geometry::GeometryProfile::named("booth"),
+        Some("off") => None,
+        Some(name) => Some(
+            lifelike_core::geometry::GeometryProfile::named(name)
+                .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off"))?,
+        ),
+    };
     let set = set.unwrap_or_else(|| if files.is_empty() { "dev".into() } else { "files".into() });
     if set != "files" {
         options.subjects = subject_set(&set).ok_or_else(|| format!("--set {set}: expected ci or dev"))?;

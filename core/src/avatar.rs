@@ -2,7 +2,7 @@
 //! animation clips; everything the GLB export needs.
 
 use crate::anim::{Clip, standard_clips};
-use crate::body::{BodyModel, Pose, ShapeParams, Skeleton, skin_vertices};
+use crate::body::{BodyModel, Pose, ShapeParams, Skeleton};
 use crate::error::Result;
 use crate::export::glb::AvatarGlb;
 use crate::image::LinearImage;
@@ -39,10 +39,19 @@ impl Avatar {
         Avatar { bind_vertices, skeleton, mesh, albedo, clips }
     }
 
-    /// The mesh in a pose (linear blend skinning of the bind mesh).
-    pub fn posed_mesh(&self, model: &BodyModel, pose: &Pose) -> SkinnedMesh {
-        let posed = skin_vertices(model, &self.bind_vertices, &self.skeleton.skinning_matrices(pose));
-        self.mesh.with_body_positions(model, &posed)
+    /// The mesh in a pose: linear blend skinning of the bind mesh with its own joints and weights (the body's,
+    /// or those a clothed surface took over from it), normals recomputed.
+    pub fn posed_mesh(&self, _model: &BodyModel, pose: &Pose) -> SkinnedMesh {
+        let skinning = self.skeleton.skinning_matrices(pose);
+        let positions: Vec<Vec3> = self
+            .mesh
+            .positions
+            .iter()
+            .zip(self.mesh.joints.iter().zip(&self.mesh.weights))
+            .map(|(&v, (j, w))| (0..4).filter(|&k| w[k] != 0.0).map(|k| w[k] * skinning[j[k] as usize].transform_point3(v)).sum())
+            .collect();
+        let normals = crate::mesh::vertex_normals_welded(&positions, &self.mesh.triangles);
+        SkinnedMesh { positions, normals, ..self.mesh.clone() }
     }
 
     pub fn to_glb(&self, name: &str) -> Result<Vec<u8>> {

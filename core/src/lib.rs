@@ -17,12 +17,16 @@ pub mod export;
 pub mod field;
 pub mod fit;
 pub mod frame;
+pub mod geometry;
+pub mod guidance;
 pub mod image;
 pub mod matte;
 pub mod mesh;
 pub mod person;
+pub mod pipeline;
 pub mod render;
 pub mod rng;
 pub mod texture;
+pub mod topology;
 
 pub use error::{Error, Result};

@@ -60,6 +60,26 @@ pub fn vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
     normals.into_iter().map(|n| n.try_normalize().unwrap_or(Vec3::Y)).collect()
 }
 
+/// Vertex normals of a seam-split mesh: vertices at the same position share one normal, so seams do not show.
+pub fn vertex_normals_welded(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
+    let mut order: Vec<u32> = (0..positions.len() as u32).collect();
+    let key = |p: Vec3| p.to_array().map(f32::to_bits);
+    order.sort_unstable_by_key(|&v| key(positions[v as usize]));
+    let mut weld = vec![0u32; positions.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j < order.len() && key(positions[order[j] as usize]) == key(positions[order[i] as usize]) {
+            weld[order[j] as usize] = order[i];
+            j += 1;
+        }
+        i = j;
+    }
+    let welded: Vec<[u32; 3]> = triangles.iter().map(|t| t.map(|v| weld[v as usize])).collect();
+    let normals = vertex_normals(positions, &welded);
+    (0..positions.len()).map(|v| normals[weld[v] as usize]).collect()
+}
+
 impl SkinnedMesh {
     /// The body mesh from model vertices (shaped, posed or not), with normals computed across seams so that
     /// split vertices share one normal and the seams do not show.

@@ -83,9 +83,9 @@ fn tech_configs_have_the_papers_levels() {
     let c = HashGridConfig::tech_colour().layout();
     assert_eq!(c[15].resolution, 2048);
     let geo = FieldConfig::tech_geometry();
-    assert_eq!((geo.mlp.inputs, geo.mlp.width, geo.mlp.layers, geo.mlp.outputs), (32, 32, 2, 1));
+    assert_eq!((geo.mlp.inputs, geo.mlp.width, geo.mlp.layers, geo.mlp.outputs), (32, 32, 3, 4));
     let col = FieldConfig::tech_colour();
-    assert_eq!((col.mlp.layers, col.mlp.outputs, col.mlp.output), (1, 3, Activation::Sigmoid));
+    assert_eq!((col.mlp.layers, col.mlp.outputs, col.mlp.output), (2, 3, Activation::Sigmoid));
     assert!(HashGridConfig { dims: 4, ..g.clone() }.validate().is_err());
     assert!(HashGridConfig { max_resolution: 8, ..g }.validate().is_err());
 }
@@ -206,7 +206,7 @@ fn field_gradients_match_finite_differences_in_f64() {
 #[test]
 fn sdf_normal_is_the_spatial_gradient() {
     let grid = small_grid(3);
-    let cfg = FieldConfig { mlp: MlpConfig::tech_geometry(grid.output_dim() as u32), grid: grid.clone() };
+    let cfg = FieldConfig { mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(grid.output_dim() as u32) }, grid: grid.clone() };
     let mut rng = SplitMix64::new(4);
     let mut field = Field::<f64>::new(cfg, 2).unwrap();
     for v in field.grid.table.iter_mut() {
@@ -273,7 +273,7 @@ fn adam_follows_the_formula_with_weight_decay_per_group_and_sparse_tables() {
     assert!(a.iter().chain(&b).all(|v| v.is_finite()));
 
     // The TeCH preset: η everywhere, λ_WD on the MLP only.
-    let field = Field::<f32>::new(FieldConfig { grid: small_grid(3), mlp: MlpConfig::tech_geometry(8) }, 1).unwrap();
+    let field = Field::<f32>::new(FieldConfig { grid: small_grid(3), mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(8) } }, 1).unwrap();
     let tech = Adam::tech(&field);
     assert_eq!(tech.groups[0].lr, adam::ETA);
     assert_eq!((tech.groups[0].weight_decay, tech.groups[1].weight_decay), (0.0, adam::LAMBDA_WD));
@@ -281,7 +281,7 @@ fn adam_follows_the_formula_with_weight_decay_per_group_and_sparse_tables() {
 
 #[test]
 fn save_and_load_round_trip_parameters_and_optimiser_state() {
-    let cfg = FieldConfig { grid: small_grid(3), mlp: MlpConfig::tech_geometry(8) };
+    let cfg = FieldConfig { grid: small_grid(3), mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(8) } };
     let mut field = Field::<f32>::new(cfg, 9).unwrap();
     let mut opt = Adam::tech(&field);
     let mut rng = SplitMix64::new(1);
@@ -320,7 +320,7 @@ fn save_and_load_round_trip_parameters_and_optimiser_state() {
 
 #[test]
 fn nan_inf_and_outside_points_give_defined_results_and_finite_parameters() {
-    let cfg = FieldConfig { grid: small_grid(3), mlp: MlpConfig::tech_geometry(8) };
+    let cfg = FieldConfig { grid: small_grid(3), mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(8) } };
     let mut field = Field::<f32>::new(cfg, 3).unwrap();
     let mut rng = SplitMix64::new(8);
     for v in field.grid.table.iter_mut() {
@@ -374,7 +374,7 @@ fn nan_inf_and_outside_points_give_defined_results_and_finite_parameters() {
 fn cpu_results_are_identical_for_any_thread_count() {
     let cfg = FieldConfig {
         grid: HashGridConfig { log2_table_size: 12, max_resolution: 64, levels: 6, ..small_grid(3) },
-        mlp: MlpConfig::tech_geometry(12),
+        mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(12) },
     };
     let field = Field::<f32>::new(cfg, 17).unwrap();
     let mut rng = SplitMix64::new(2);

@@ -25,6 +25,8 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
         camera: CameraModel::Webcam720p,
         out_dir: out.join("run"),
         label: "ci".into(),
+        geometry: lifelike_core::geometry::GeometryProfile::named("ci"),
+        signals: lifelike_core::geometry::Signals::default(),
     };
     let run = run(&options).expect("the bench runs");
     println!("{}", run.table);

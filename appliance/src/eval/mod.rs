@@ -9,7 +9,9 @@ pub mod subjects;
 
 use lifelike_core::baseline::visual_hull;
 use lifelike_core::body::BodyModel;
-use lifelike_core::body_prior::{BodyPriorInput, reconstruct};
+use lifelike_core::body_prior::BodyPriorInput;
+use lifelike_core::geometry::{GeometryProfile, Signals};
+use lifelike_core::pipeline::{StageOptions, reconstruct};
 use lifelike_core::frame::FrameSource;
 use lifelike_core::image::LinearImage;
 use lifelike_core::mesh::{SeamSplit, SkinnedMesh};
@@ -46,6 +48,9 @@ pub struct EvalOptions {
     pub out_dir: PathBuf,
     /// Label of the run in its outputs (the set's name, say).
     pub label: String,
+    /// The geometry stage's profile for the pipeline row (None: the body prior).
+    pub geometry: Option<GeometryProfile>,
+    pub signals: Signals,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -137,15 +142,36 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             texture_size,
         };
         let t = Instant::now();
-        let prior = reconstruct(&models, &body, &input).map_err(|e| format!("{name}: {e}"))?;
+        let stages = StageOptions { geometry: options.geometry.clone(), signals: options.signals };
+        let run = reconstruct(&models, &body, &input, &stages).map_err(|e| format!("{name}: {e}"))?;
         let total_ms = t.elapsed().as_secs_f64() * 1e3;
         let mut stages_ms: Vec<(String, f64)> =
-            prior.timings.iter().map(|(s, d)| (s.to_string(), d.as_secs_f64() * 1e3)).collect();
+            run.timings.iter().map(|(s, d)| (s.to_string(), d.as_secs_f64() * 1e3)).collect();
         stages_ms.push(("total".into(), total_ms));
+        let prior = &run.prior;
+        eprintln!("{name}: {} in {:.1} s", run.kind, total_ms / 1e3);
+        if let Some(g) = &run.clothed {
+            let r = &g.report;
+            eprintln!(
+                "  grid {} verts / {} tets (fine {}), steps {}+{} ({:.1}/s), {} triangles; L_sil {:.4} -> {:.4}, L_depth {:.5} -> {:.5}, IoU {:.3} -> {:.3}; {:?}",
+                r.grid_vertices, r.grid_tets, r.fine_grid_tets, r.steps_coarse, r.steps_fine, r.steps_per_second(), r.triangles,
+                r.start.l_sil, r.end.l_sil, r.start.l_depth, r.end.l_depth, r.start.mask_iou, r.end.mask_iou,
+                r.timings.iter().map(|(n, d)| format!("{n} {:.2}s", d.as_secs_f64())).collect::<Vec<_>>()
+            );
+        }
 
         // The methods, posed as in the photo, in the booth's world frame.
         let fitted = SkinnedMesh::from_body(&body, &split, &prior.fit.posed_vertices);
-        let pipeline = (fitted.clone(), prior.avatar.albedo.clone());
+        let pipeline = match &run.clothed {
+            Some(g) => {
+                // The clothed surface as posed in the photo, with the avatar's UVs (the same vertices un-posed).
+                let mut posed = run.avatar.mesh.clone();
+                posed.positions = run.surface_vertex.iter().map(|&v| g.positions[v as usize]).collect();
+                posed.normals = lifelike_core::mesh::vertex_normals_welded(&posed.positions, &posed.triangles);
+                (posed, run.avatar.albedo.clone())
+            }
+            None => (fitted.clone(), prior.avatar.albedo.clone()),
+        };
         let body_prior = (fitted, prior.texture.albedo.clone());
         let photo = LinearImage::from_srgb8(&frame.rgb);
         let hull =

@@ -23,9 +23,9 @@ pub fn field_input(points: &[Vec3]) -> Vec<f32> {
     points.iter().flat_map(|p| (*p / FIELD_EXTENT + 0.5).to_array()).collect()
 }
 
-/// s(p; ψ_g) at unit-normalised points.
+/// s(p; ψ_g) at unit-normalised points: the field's first output (Ψ_g's others are DMTet offsets).
 pub fn field_sdf(field: &Field<f32>, points: &[Vec3]) -> Vec<f32> {
-    field.forward(&field_input(points))
+    field.forward(&field_input(points)).into_iter().step_by(field.outputs()).collect()
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -69,10 +69,22 @@ pub fn fit_init(
     target: &InitTarget,
     config: &InitConfig,
 ) -> Result<InitReport> {
+    fit_init_with(field, opt, target, config, field_input)
+}
+
+/// As [`fit_init`], with the field's input for unit-normalised points given by `input` (3 values a point).
+pub fn fit_init_with(
+    field: &mut Field<f32>,
+    opt: &mut Adam,
+    target: &InitTarget,
+    config: &InitConfig,
+    input: impl Fn(&[Vec3]) -> Vec<f32>,
+) -> Result<InitReport> {
     let InitTarget { sdf: target, positions, triangles, lo, hi } = *target;
-    if field.dims() != 3 || field.outputs() != 1 {
-        return Err(Error::Invalid("L_init needs a 3D field with one output (an SDF)".into()));
+    if field.dims() != 3 || field.outputs() == 0 {
+        return Err(Error::Invalid("L_init needs a 3D field whose first output is an SDF".into()));
     }
+    let outputs = field.outputs();
     if config.batch == 0 || config.sigma.is_nan() || config.sigma < 0.0 || !(0.0..=1.0).contains(&config.uniform_share)
     {
         return Err(Error::Invalid(format!("L_init: bad config {config:?}")));
@@ -96,12 +108,17 @@ pub fn fit_init(
             (0..uniform).map(|_| Vec3::new(rng.range(lo.x, hi.x), rng.range(lo.y, hi.y), rng.range(lo.z, hi.z))),
         );
         let t = target.signed_distances(&points);
-        let x = field_input(&points);
+        let x = input(&points);
         field.forward_train(&x, &mut tape);
         let n = points.len() as f32;
-        let d: Vec<f32> = tape.out.iter().zip(&t).map(|(y, t)| 2.0 * (y - t) / n).collect();
-        report.last_mse = tape.out.iter().zip(&t).map(|(y, t)| ((y - t) as f64).powi(2)).sum::<f64>() as f32 / n;
-        report.last_mae = tape.out.iter().zip(&t).map(|(y, t)| (y - t).abs() as f64).sum::<f64>() as f32 / n;
+        // Only the SDF channel is fitted; the offset channels get no gradient from L_init.
+        let sdf: Vec<f32> = tape.out.iter().step_by(outputs).copied().collect();
+        let mut d = vec![0.0; tape.out.len()];
+        for (i, (y, t)) in sdf.iter().zip(&t).enumerate() {
+            d[i * outputs] = 2.0 * (y - t) / n;
+        }
+        report.last_mse = sdf.iter().zip(&t).map(|(y, t)| ((y - t) as f64).powi(2)).sum::<f64>() as f32 / n;
+        report.last_mae = sdf.iter().zip(&t).map(|(y, t)| (y - t).abs() as f64).sum::<f64>() as f32 / n;
         grads.zero();
         field.backward(&x, &mut tape, &d, &mut grads, None);
         opt.step_field(field, &grads);

@@ -12,7 +12,6 @@ use crate::eval::surface::{Surface, SurfaceIndex};
 use crate::{Error, Result};
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
-use std::collections::HashMap;
 
 /// Edge statistics of a triangle mesh.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -28,17 +27,9 @@ pub struct Topology {
 
 impl Topology {
     pub fn of(triangles: &[[u32; 3]]) -> Topology {
-        // Directed count per undirected edge: (uses a->b, uses b->a).
-        let mut map: HashMap<(u32, u32), (u32, u32)> = HashMap::with_capacity(triangles.len() * 2);
-        for t in triangles {
-            for k in 0..3 {
-                let (a, b) = (t[k], t[(k + 1) % 3]);
-                let e = map.entry((a.min(b), a.max(b))).or_default();
-                if a < b { e.0 += 1 } else { e.1 += 1 }
-            }
-        }
-        let mut topo = Topology { edges: map.len(), ..Default::default() };
-        for &(f, r) in map.values() {
+        let table = crate::topology::EdgeTable::of(triangles);
+        let mut topo = Topology { edges: table.edges.len(), ..Default::default() };
+        for &(f, r) in &table.uses {
             match f + r {
                 1 => topo.boundary_edges += 1,
                 2 if f != 1 => topo.inconsistent_edges += 1,

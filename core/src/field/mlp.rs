@@ -83,14 +83,16 @@ pub const MAX_WIDTH: u32 = 64;
 pub const MAX_LAYERS: u32 = 4;
 
 impl MlpConfig {
-    /// TeCH Ψ_g head: 2 layers, width 32, ReLU, raw SDF out.
+    /// TeCH Ψ_g head as the authors' code builds it (the paper's "2-layer MLP" counts hidden layers):
+    /// Linear-ReLU-Linear-ReLU-Linear, width 32, 4 raw outputs: the SDF and DMTet's vertex offset (x, y, z).
+    /// Our layers carry biases (the authors' have none); the geometry stage starts them at zero.
     pub fn tech_geometry(inputs: u32) -> Self {
-        MlpConfig { inputs, outputs: 1, width: 32, layers: 2, hidden: Activation::Relu, output: Activation::None }
+        MlpConfig { inputs, outputs: 4, width: 32, layers: 3, hidden: Activation::Relu, output: Activation::None }
     }
 
-    /// TeCH Ψ_c head: 1 layer to RGB in [0, 1].
+    /// TeCH Ψ_c head as the authors' code builds it: one hidden layer of 32, RGB in [0, 1].
     pub fn tech_colour(inputs: u32) -> Self {
-        MlpConfig { inputs, outputs: 3, width: 32, layers: 1, hidden: Activation::Relu, output: Activation::Sigmoid }
+        MlpConfig { inputs, outputs: 3, width: 32, layers: 2, hidden: Activation::Relu, output: Activation::Sigmoid }
     }
 
     pub fn validate(&self) -> Result<()> {

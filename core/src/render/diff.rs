@@ -31,7 +31,6 @@ use crate::field::Real;
 use crate::{Error, Result};
 use glam::Vec3;
 use rayon::prelude::*;
-use std::collections::HashMap;
 
 /// The scalar of the differentiable ops: [`Real`] plus the square root that normals need.
 pub trait Float: Real {
@@ -173,21 +172,7 @@ pub struct Topology {
 
 impl Topology {
     pub fn new(triangles: &[[u32; 3]]) -> Topology {
-        let mut edges: HashMap<(u32, u32), Vec<(u32, u8)>> = HashMap::with_capacity(triangles.len() * 2);
-        for (t, tri) in triangles.iter().enumerate() {
-            for k in 0..3 {
-                let (a, b) = (tri[k], tri[(k + 1) % 3]);
-                edges.entry((a.min(b), a.max(b))).or_default().push((t as u32, k as u8));
-            }
-        }
-        let mut neighbours = vec![[NO_TRIANGLE; 3]; triangles.len()];
-        for sides in edges.values() {
-            if let &[(t0, k0), (t1, k1)] = sides.as_slice() {
-                neighbours[t0 as usize][k0 as usize] = t1;
-                neighbours[t1 as usize][k1 as usize] = t0;
-            }
-        }
-        Topology { neighbours }
+        Topology { neighbours: crate::topology::EdgeTable::of(triangles).neighbours() }
     }
 }
 

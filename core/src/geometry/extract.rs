@@ -1,0 +1,263 @@
+//! After the geometry stage (TeCH "Mesh extraction"): the surface cleaned to one closed 2-manifold of bounded
+//! size, then rigged like the body (ECON-style: skinning weights transferred from the registered body), so that
+//! [`Avatar`] and the GLB writer take it unchanged.
+//!
+//! - Cleaning: the largest connected piece only (floating bits from the field go), decimated by quadric
+//!   collapses when over the triangle budget; refused unless closed and 2-manifold.
+//! - Skinning: each vertex takes the weights of its closest point on the fitted, posed body (barycentric blend
+//!   of that triangle's corners), then the weights are smoothed over the new mesh, more the farther a vertex is
+//!   from the body, so a skirt that hangs between the legs moves with both thighs instead of tearing between
+//!   them. The vertex is then un-posed into the bind pose by inverting its blended skinning matrix.
+//! - UVs: until the texture stage bakes its own atlas, the closest body point's UV, so today's body texture
+//!   applies; triangles that would straddle a UV seam take all three corners from one body triangle's UV plane.
+
+use crate::anim::standard_clips;
+use crate::avatar::Avatar;
+use crate::body::BodyModel;
+use crate::dmtet::{Topology, decimate};
+use crate::error::{Error, Result};
+use crate::eval::surface::{Surface, SurfaceIndex};
+use crate::fit::FitResult;
+use crate::image::LinearImage;
+use crate::mesh::{SkinnedMesh, vertex_normals};
+use crate::topology::EdgeTable;
+use glam::{Affine3A, Mat3A, Vec2, Vec3, Vec3A};
+use rayon::prelude::*;
+
+/// The largest connected component, decimated to `max_triangles`; an error unless closed and 2-manifold.
+pub fn clean_surface(
+    positions: &[Vec3],
+    triangles: &[[u32; 3]],
+    max_triangles: usize,
+) -> Result<(Vec<Vec3>, Vec<[u32; 3]>)> {
+    if triangles.is_empty() {
+        return Err(Error::Invalid("geometry stage: the extracted surface is empty".into()));
+    }
+    // Components by union-find over the triangles' vertices.
+    let mut parent: Vec<u32> = (0..positions.len() as u32).collect();
+    fn find(parent: &mut [u32], mut v: u32) -> u32 {
+        while parent[v as usize] != v {
+            parent[v as usize] = parent[parent[v as usize] as usize];
+            v = parent[v as usize];
+        }
+        v
+    }
+    for t in triangles {
+        let a = find(&mut parent, t[0]);
+        for &v in &t[1..] {
+            let b = find(&mut parent, v);
+            if a != b {
+                parent[b as usize] = a;
+            }
+        }
+    }
+    let mut size = vec![0usize; positions.len()];
+    let roots: Vec<u32> = triangles.iter().map(|t| find(&mut parent, t[0])).collect();
+    for &r in &roots {
+        size[r as usize] += 1;
+    }
+    let keep = (0..positions.len()).max_by_key(|&r| size[r]).expect("non-empty") as u32;
+    let mut remap = vec![u32::MAX; positions.len()];
+    let mut kept_positions = Vec::new();
+    let kept: Vec<[u32; 3]> = triangles
+        .iter()
+        .zip(&roots)
+        .filter(|(_, r)| **r == keep)
+        .map(|(t, _)| {
+            t.map(|v| {
+                if remap[v as usize] == u32::MAX {
+                    remap[v as usize] = kept_positions.len() as u32;
+                    kept_positions.push(positions[v as usize]);
+                }
+                remap[v as usize]
+            })
+        })
+        .collect();
+    let (positions, triangles) =
+        if kept.len() > max_triangles { decimate(&kept_positions, &kept, max_triangles)? } else { (kept_positions, kept) };
+    let topo = Topology::of(&triangles);
+    if !topo.is_closed_manifold() {
+        return Err(Error::Invalid(format!("geometry stage: the extracted surface is not a closed 2-manifold ({topo:?})")));
+    }
+    Ok((positions, triangles))
+}
+
+/// Smoothing passes of the transferred weights.
+const WEIGHT_SMOOTHING: usize = 12;
+/// Distance from the body at which a vertex's weights are smoothed fully (metres).
+const FULL_SMOOTHING_AT: f32 = 0.05;
+/// A triangle whose transferred UVs span more than this (UV units) straddles a seam.
+const SEAM_UV_SPAN: f32 = 0.05;
+
+/// A rigged clothed surface: the avatar, and for each of its mesh vertices the surface vertex it copies (seam
+/// duplicates repeat one).
+pub struct ClothedAvatar {
+    pub avatar: Avatar,
+    pub surface_vertex: Vec<u32>,
+}
+
+/// The rigged, animated avatar of a clothed surface posed as the fit (world metres), with the body's skeleton
+/// and clips and `albedo` in the body's UV layout.
+pub fn clothed_avatar(
+    body: &BodyModel,
+    fit: &FitResult,
+    positions: &[Vec3],
+    triangles: &[[u32; 3]],
+    albedo: LinearImage,
+) -> Result<ClothedAvatar> {
+    let nb = body.body_vertex_count;
+    let posed_body = &fit.posed_vertices[..nb];
+    let surface = Surface::new("fitted body", posed_body, &body.triangles)?;
+    let index = SurfaceIndex::build(&surface);
+    let bones = fit.skeleton.len();
+    // Closest body point: triangle and barycentrics.
+    let closest: Vec<(u32, [f32; 3], f32)> = positions
+        .par_iter()
+        .map(|&p| {
+            let c = index.closest(p);
+            let t = c.triangle.min(body.triangles.len() as u32 - 1);
+            let [a, b, cc] = body.triangles[t as usize].map(|v| posed_body[v as usize]);
+            (t, barycentric(c.point, a, b, cc), c.distance)
+        })
+        .collect();
+    // Dense weights, then smoothing over the new mesh.
+    let mut dense = vec![0.0f32; positions.len() * bones];
+    for (v, &(t, bary, _)) in closest.iter().enumerate() {
+        for (k, &corner) in body.triangles[t as usize].iter().enumerate() {
+            let (j, w) = (body.skin_joints[corner as usize], body.skin_weights[corner as usize]);
+            for i in 0..4 {
+                dense[v * bones + j[i] as usize] += bary[k] * w[i];
+            }
+        }
+    }
+    let edges = EdgeTable::of(triangles).edges;
+    let alpha: Vec<f32> =
+        closest.iter().map(|&(_, _, d)| 0.5 * (0.25 + 0.75 * (d / FULL_SMOOTHING_AT).min(1.0))).collect();
+    for _ in 0..WEIGHT_SMOOTHING {
+        let mut sum = vec![0.0f32; dense.len()];
+        let mut count = vec![0u32; positions.len()];
+        for &[a, b] in &edges {
+            let (a, b) = (a as usize, b as usize);
+            for j in 0..bones {
+                sum[a * bones + j] += dense[b * bones + j];
+                sum[b * bones + j] += dense[a * bones + j];
+            }
+            count[a] += 1;
+            count[b] += 1;
+        }
+        for v in 0..positions.len() {
+            if count[v] > 0 {
+                let a = alpha[v];
+                for j in 0..bones {
+                    dense[v * bones + j] = (1.0 - a) * dense[v * bones + j] + a * sum[v * bones + j] / count[v] as f32;
+                }
+            }
+        }
+    }
+    let (joints, weights): (Vec<[u8; 4]>, Vec<[f32; 4]>) = (0..positions.len())
+        .map(|v| {
+            let row = &dense[v * bones..(v + 1) * bones];
+            let mut order: Vec<usize> = (0..bones).collect();
+            order.sort_by(|&a, &b| row[b].total_cmp(&row[a]));
+            let top: [usize; 4] = [order[0], order[1], order[2], order[3]];
+            let total: f32 = top.iter().map(|&j| row[j].max(0.0)).sum::<f32>().max(1e-12);
+            (top.map(|j| j as u8), top.map(|j| row[j].max(0.0) / total))
+        })
+        .unzip();
+    // Un-pose: v_bind = (Σ w S)⁻¹ v_posed.
+    let skinning = fit.skeleton.skinning_matrices(&fit.pose);
+    let bind: Vec<Vec3> = positions
+        .iter()
+        .zip(joints.iter().zip(&weights))
+        .map(|(&p, (j, w))| {
+            let mut m = Mat3A::ZERO;
+            let mut t = Vec3A::ZERO;
+            for k in 0..4 {
+                m += skinning[j[k] as usize].matrix3 * w[k];
+                t += skinning[j[k] as usize].translation * w[k];
+            }
+            let blended = Affine3A { matrix3: m, translation: t };
+            if blended.matrix3.determinant().abs() < 1e-6 { p } else { blended.inverse().transform_point3(p) }
+        })
+        .collect();
+    if bind.iter().any(|p| !p.is_finite()) {
+        return Err(Error::Invalid("geometry stage: un-posing the clothed surface gave non-finite vertices".into()));
+    }
+    // UVs from the closest body point; seam-straddling triangles get their own corners.
+    let uv_of = |t: u32, bary: [f32; 3]| -> Vec2 {
+        let uvs = body.triangle_uvs[t as usize].map(|i| body.uvs[i as usize]);
+        uvs[0] * bary[0] + uvs[1] * bary[1] + uvs[2] * bary[2]
+    };
+    let mut uvs: Vec<Vec2> = closest.iter().map(|&(t, b, _)| uv_of(t, b)).collect();
+    let mut source: Vec<u32> = closest
+        .iter()
+        .map(|&(t, b, _)| {
+            let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
+            body.triangles[t as usize][k]
+        })
+        .collect();
+    let mut out_positions = bind.clone();
+    let (mut out_joints, mut out_weights) = (joints.clone(), weights.clone());
+    let normals_bind = vertex_normals(&bind, triangles);
+    let mut out_normals = normals_bind.clone();
+    let mut out_triangles = Vec::with_capacity(triangles.len());
+    let mut surface_vertex: Vec<u32> = (0..positions.len() as u32).collect();
+    for tri in triangles {
+        let corner_uv = tri.map(|v| uvs[v as usize]);
+        let span = (corner_uv[0] - corner_uv[1]).abs().max((corner_uv[1] - corner_uv[2]).abs()).max((corner_uv[2] - corner_uv[0]).abs());
+        if span.max_element() <= SEAM_UV_SPAN {
+            out_triangles.push(*tri);
+            continue;
+        }
+        // All three corners in the UV plane of the body triangle closest to the centroid.
+        let centroid = tri.iter().map(|&v| positions[v as usize]).sum::<Vec3>() / 3.0;
+        let c = index.closest(centroid);
+        let t = c.triangle.min(body.triangles.len() as u32 - 1);
+        let [a, b, cc] = body.triangles[t as usize].map(|v| posed_body[v as usize]);
+        let new = tri.map(|v| {
+            let id = out_positions.len() as u32;
+            out_positions.push(bind[v as usize]);
+            out_normals.push(normals_bind[v as usize]);
+            out_joints.push(joints[v as usize]);
+            out_weights.push(weights[v as usize]);
+            uvs.push(uv_of(t, barycentric_unclamped(positions[v as usize], a, b, cc)));
+            source.push(source[v as usize]);
+            surface_vertex.push(v);
+            id
+        });
+        out_triangles.push(new);
+    }
+    let mesh = SkinnedMesh {
+        positions: out_positions,
+        normals: out_normals,
+        uvs,
+        triangles: out_triangles,
+        joints: out_joints,
+        weights: out_weights,
+        source_vertex: source,
+    };
+    let skeleton = fit.skeleton.clone();
+    let clips = standard_clips(&skeleton);
+    let avatar = Avatar { bind_vertices: fit.bind_vertices.clone(), skeleton, mesh, albedo, clips };
+    Ok(ClothedAvatar { avatar, surface_vertex })
+}
+
+/// Barycentrics of `p` (on or near the triangle) clamped into the triangle.
+fn barycentric(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> [f32; 3] {
+    let w = barycentric_unclamped(p, a, b, c).map(|x| x.max(0.0));
+    let s = (w[0] + w[1] + w[2]).max(1e-12);
+    w.map(|x| x / s)
+}
+
+/// Barycentrics of `p` projected onto the triangle's plane (may be negative outside it).
+fn barycentric_unclamped(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> [f32; 3] {
+    let (v0, v1, v2) = (b - a, c - a, p - a);
+    let (d00, d01, d11, d20, d21) = (v0.dot(v0), v0.dot(v1), v1.dot(v1), v2.dot(v0), v2.dot(v1));
+    let denom = d00 * d11 - d01 * d01;
+    if denom.abs() < 1e-20 {
+        return [1.0, 0.0, 0.0];
+    }
+    let v = (d11 * d20 - d01 * d21) / denom;
+    let w = (d00 * d21 - d01 * d20) / denom;
+    [1.0 - v - w, v, w]
+}

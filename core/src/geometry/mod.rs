@@ -1,0 +1,656 @@
+//! TeCH's geometry stage (section 3.3 and the appendix): the clothed shape as DMTet on a tet grid inside the
+//! outer shell of the fitted body, its SDF and vertex offsets predicted by the hash-grid field Ψ_g, optimised
+//! through marching tetrahedra and the differentiable rasterizer: coarse for t_coarse steps, then the surface
+//! tets subdivided and optimised for t_fine more, then the surface extracted ([`extract`]).
+//!
+//! Losses ([`losses`]): `l_sil` (mask + edge term), `l_depth` (OAK-D depth), `l_norm` (a pluggable normal-map
+//! source, none shipped), `l_lap`, and `l_sds` through [`Guidance`] ("none" in the booth).
+//!
+//! Where the paper and the authors' code differ, this follows:
+//! - Ψ_g's layers as the authors' code (3 linear layers, 4 outputs: SDF + offset), the offsets bounded as theirs
+//!   (tanh, half the tet edge), the field's input the tet grid's bounding box normalised per axis (theirs).
+//! - Adam as the paper says (the authors' code uses Adan with lr decay and gradient clipping; not measured).
+//! - The booth profile writes Ψ_g as a residual over the clothed prior's exact SDF ([`prior`]): s = SDF_prior +
+//!   Ψ_g, with Ψ_g's last layer started at zero, so L_init is exactly zero at step 0 instead of costing hundreds of
+//!   steps, and where no signal reaches (the back, between the legs) the prior holds. The `paper` profile fits
+//!   Ψ_g itself with L_init (to the prior rather than to M_shell: without SDS nothing would carve the shell).
+
+pub mod extract;
+pub mod losses;
+pub mod prior;
+
+use crate::body::BodyModel;
+use crate::camera::Camera;
+use crate::dmtet::init::{InitConfig, InitTarget, fit_init_with};
+use crate::dmtet::shell::{SHELL_DECIMATE, SHELL_OFFSET, tech_spacing};
+use crate::dmtet::{
+    MeshSdf, MtGrads, MtWorkspace, TetMesh, UnitFrame, close_at_boundary, marching_tets_backward, marching_tets_with,
+    outer_shell, shell_grid, subdivide_surface_tets,
+};
+use crate::error::{Error, Result};
+use crate::field::{Adam, Field, FieldConfig, HashGridConfig, MlpConfig, Tape};
+use crate::fit::FitResult;
+use crate::frame::DepthImage;
+use crate::guidance::{Guidance, NoGuidance};
+use crate::matte::{PersonMask, distance_to};
+use crate::render::diff::{self, Frame, Topology, V3};
+use crate::render::raster::NO_TRIANGLE;
+use crate::topology::EdgeTable;
+use glam::Vec3;
+use losses::{l_depth, l_lap, l_norm, l_sil, lambda_norm};
+use std::time::{Duration, Instant};
+
+/// How the SDF is written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SdfForm {
+    /// s = SDF_prior + Ψ_g (booth).
+    Residual,
+    /// s = Ψ_g, fitted to SDF_prior by L_init first (paper).
+    Absolute,
+}
+
+/// Every weight and schedule of the stage, in one table: [`GeometryProfile::booth`] ships,
+/// [`GeometryProfile::paper`] carries the appendix's numbers (slow), [`GeometryProfile::ci`] is for tests.
+#[derive(Clone, Debug)]
+pub struct GeometryProfile {
+    pub name: &'static str,
+    /// BCC cube edge of the coarse grid, unit-normalised (the paper's 5e-8 tet volume: [`tech_spacing`]).
+    pub grid_spacing: f32,
+    pub field: FieldConfig,
+    pub sdf_form: SdfForm,
+    pub init_steps: usize,
+    pub t_coarse: usize,
+    pub t_fine: usize,
+    pub lambda_sil: f32,
+    /// Weight of the edge term inside L_sil.
+    pub lambda_edge: f32,
+    pub lambda_depth: f32,
+    pub lambda_norm_base: f32,
+    pub lambda_lap: f32,
+    pub lambda_sds: f32,
+    pub table_lr: f32,
+    pub mlp_lr: f32,
+    pub weight_decay: f32,
+    /// Height in pixels of the input-view render (a crop around the person).
+    pub render_height: u32,
+    /// Grid vertices deeper inside the prior than this (unit-normalised) are taken as inside without asking Ψ_g.
+    pub band_inside: f32,
+    pub max_triangles: usize,
+    /// The optimisation stops here and extracts what it has.
+    pub time_budget: Duration,
+}
+
+impl GeometryProfile {
+    /// What the booth runs: about half a minute on two cores.
+    pub fn booth() -> Self {
+        let grid = HashGridConfig {
+            dims: 3,
+            levels: 8,
+            features_per_level: 2,
+            log2_table_size: 16,
+            base_resolution: 8,
+            max_resolution: 256,
+        };
+        let mlp = MlpConfig::tech_geometry(grid.output_dim() as u32);
+        GeometryProfile {
+            name: "booth",
+            grid_spacing: 2.0 * tech_spacing(),
+            field: FieldConfig { grid, mlp },
+            sdf_form: SdfForm::Residual,
+            init_steps: 0,
+            t_coarse: 160,
+            t_fine: 100,
+            lambda_sil: 1.0,
+            lambda_edge: 0.5,
+            lambda_depth: 2.0,
+            lambda_norm_base: 0.5,
+            lambda_lap: 2.0,
+            lambda_sds: 0.0,
+            table_lr: 4e-3,
+            mlp_lr: 2e-3,
+            weight_decay: 5e-4,
+            render_height: 320,
+            band_inside: 0.03,
+            max_triangles: 60_000,
+            time_budget: Duration::from_secs(30),
+        }
+    }
+
+    /// The appendix: t_coarse = t_fine = 5000, λ_sil = 1e4, λ_lap = 1e4, λ_norm^base = 1e4, λ_SDS = 1, Adam at
+    /// 1e-3 with weight decay 5e-4, the paper's grid and field. Hours on a CPU.
+    pub fn paper() -> Self {
+        GeometryProfile {
+            name: "paper",
+            grid_spacing: tech_spacing(),
+            field: FieldConfig::tech_geometry(),
+            sdf_form: SdfForm::Absolute,
+            init_steps: 300,
+            t_coarse: 5000,
+            t_fine: 5000,
+            lambda_sil: 1e4,
+            lambda_edge: 0.5,
+            lambda_depth: 2e4,
+            lambda_norm_base: 1e4,
+            lambda_lap: 1e4,
+            lambda_sds: 1.0,
+            table_lr: 1e-3,
+            mlp_lr: 1e-3,
+            weight_decay: 5e-4,
+            render_height: 512,
+            band_inside: f32::INFINITY,
+            max_triangles: 60_000,
+            time_budget: Duration::from_secs(6 * 3600),
+        }
+    }
+
+    /// A small, fast setting for tests.
+    pub fn ci() -> Self {
+        GeometryProfile {
+            name: "ci",
+            grid_spacing: 3.0 * tech_spacing(),
+            t_coarse: 60,
+            t_fine: 30,
+            render_height: 200,
+            time_budget: Duration::from_secs(120),
+            ..Self::booth()
+        }
+    }
+
+    pub fn named(name: &str) -> Option<Self> {
+        match name {
+            "booth" => Some(Self::booth()),
+            "paper" => Some(Self::paper()),
+            "ci" => Some(Self::ci()),
+            _ => None,
+        }
+    }
+}
+
+/// Which of the booth's signals the stage uses (all on by default; the bench switches them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Signals {
+    pub mask: bool,
+    pub depth: bool,
+    pub prior_thickness: bool,
+}
+
+impl Default for Signals {
+    fn default() -> Self {
+        Signals { mask: true, depth: true, prior_thickness: true }
+    }
+}
+
+/// A source of estimated normal maps for L_norm (TeCH uses ICON's front/back estimates). None ships today.
+pub trait NormalCue {
+    /// Estimated camera-space normals for `camera`, 3 values per pixel, zero where it has none.
+    fn normals(&self, camera: &Camera) -> Option<Vec<f32>>;
+}
+
+pub struct GeometryInput<'a> {
+    pub body: &'a BodyModel,
+    pub fit: &'a FitResult,
+    /// The input view: intrinsics and the booth's world-to-camera transform.
+    pub camera: Camera,
+    pub mask: &'a PersonMask,
+    pub depth: Option<&'a DepthImage>,
+    pub normal_cue: Option<&'a dyn NormalCue>,
+    pub signals: Signals,
+}
+
+/// Loss values at one step (unweighted).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LossTerms {
+    pub l_sil: f32,
+    pub l_depth: f32,
+    pub l_norm: f32,
+    pub l_lap: f32,
+    /// Input-view mask IoU of the extracted mesh's render.
+    pub mask_iou: f32,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct GeometryReport {
+    pub profile: String,
+    pub guidance: String,
+    pub grid_vertices: usize,
+    pub grid_tets: usize,
+    pub fine_grid_tets: usize,
+    pub steps_coarse: usize,
+    pub steps_fine: usize,
+    pub start: LossTerms,
+    pub end: LossTerms,
+    pub l_init: f32,
+    pub triangles: usize,
+    pub prior_measurements: usize,
+    pub stopped_by_time: bool,
+    pub timings: Vec<(&'static str, Duration)>,
+}
+
+impl GeometryReport {
+    pub fn steps_per_second(&self) -> f64 {
+        let optimise: f64 =
+            self.timings.iter().filter(|(n, _)| n.starts_with("optimise")).map(|(_, d)| d.as_secs_f64()).sum();
+        (self.steps_coarse + self.steps_fine) as f64 / optimise.max(1e-9)
+    }
+}
+
+/// The extracted clothed surface, posed as in the photo, world metres; closed and 2-manifold.
+#[derive(Clone, Debug)]
+pub struct ClothedGeometry {
+    pub positions: Vec<Vec3>,
+    pub triangles: Vec<[u32; 3]>,
+    pub report: GeometryReport,
+}
+
+/// The input view cropped around the person at the profile's render height, with the stage's targets.
+struct View {
+    camera: Camera,
+    mask: Vec<f32>,
+    mask_bool: Vec<bool>,
+    d_out: Vec<f32>,
+    d_in: Vec<f32>,
+    depth: Option<Vec<f32>>,
+    normals: Option<Vec<f32>>,
+}
+
+fn input_view(input: &GeometryInput, height: u32) -> Result<View> {
+    let mask = input.mask;
+    let (w, h) = (mask.width as usize, mask.height as usize);
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
+    for y in 0..h {
+        for x in 0..w {
+            if mask.inside[y * w + x] {
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            }
+        }
+    }
+    if x0 == usize::MAX || y1 - y0 < 16 || x1 - x0 < 4 {
+        return Err(Error::Invalid("geometry stage: the person mask is empty or degenerate".into()));
+    }
+    let margin = 0.08 * (y1 - y0) as f32;
+    let (fx0, fy0) = (x0 as f32 - margin, y0 as f32 - margin);
+    let (cw, ch) = ((x1 - x0) as f32 + 2.0 * margin, (y1 - y0) as f32 + 2.0 * margin);
+    let s = height as f32 / ch;
+    let rw = (cw * s).ceil().max(8.0) as u32;
+    let c = input.camera;
+    let camera = Camera {
+        width: rw,
+        height,
+        fx: c.fx * s,
+        fy: c.fy * s,
+        cx: (c.cx - fx0) * s,
+        cy: (c.cy - fy0) * s,
+        world_to_camera: c.world_to_camera,
+    };
+    // Area average of the full-resolution mask over each render pixel (a soft target at the outline).
+    let n = (rw * height) as usize;
+    let mut soft = vec![0.0f32; n];
+    let step = (1.0 / s).max(1.0);
+    let k = step.ceil() as usize;
+    for j in 0..height as usize {
+        for i in 0..rw as usize {
+            let (sx, sy) = (fx0 + i as f32 / s, fy0 + j as f32 / s);
+            let (mut inside, mut total) = (0u32, 0u32);
+            for dy in 0..k {
+                for dx in 0..k {
+                    let (x, y) = ((sx + (dx as f32 + 0.5) * step / k as f32) as i64, (sy + (dy as f32 + 0.5) * step / k as f32) as i64);
+                    total += 1;
+                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && mask.inside[y as usize * w + x as usize] {
+                        inside += 1;
+                    }
+                }
+            }
+            soft[j * rw as usize + i] = inside as f32 / total as f32;
+        }
+    }
+    let mask_bool: Vec<bool> = soft.iter().map(|&m| m >= 0.5).collect();
+    let outside: Vec<bool> = mask_bool.iter().map(|&m| !m).collect();
+    let norm = 1.0 / height as f32;
+    let d_out = distance_to(&mask_bool, rw, height).into_iter().map(|d| d * norm).collect();
+    let d_in = distance_to(&outside, rw, height).into_iter().map(|d| d * norm).collect();
+    let depth = input.depth.filter(|_| input.signals.depth).map(|d| {
+        (0..n)
+            .map(|p| {
+                let (i, j) = ((p % rw as usize) as f32, (p / rw as usize) as f32);
+                let (x, y) = ((fx0 + (i + 0.5) / s) as i64, (fy0 + (j + 0.5) / s) as i64);
+                if x < 0 || y < 0 || x >= d.width as i64 || y >= d.height as i64 {
+                    return 0.0;
+                }
+                d.metres(x as u32, y as u32).unwrap_or(0.0)
+            })
+            .collect()
+    });
+    let normals = input.normal_cue.and_then(|cue| cue.normals(&camera)).filter(|v| v.len() == 3 * n);
+    Ok(View { camera, mask: soft, mask_bool, d_out, d_in, depth, normals })
+}
+
+/// Ψ_g's reading of the grid: which vertices ask the field, and their inputs.
+struct GridState {
+    grid: TetMesh,
+    s_prior: Vec<f32>,
+    boundary: Vec<u32>,
+    /// Grid vertices that ask Ψ_g (the band); the others keep the prior.
+    active: Vec<u32>,
+    x_active: Vec<f32>,
+    /// Half the tet edge: the bound of the offsets.
+    offset_bound: f32,
+}
+
+/// The field's input domain: the coarse grid's box, normalised per axis (as the authors do).
+#[derive(Clone, Copy)]
+struct Domain {
+    lo: Vec3,
+    inv: Vec3,
+}
+
+impl Domain {
+    fn x(&self, u: Vec3) -> [f32; 3] {
+        ((u - self.lo) * self.inv).clamp(Vec3::ZERO, Vec3::ONE).to_array()
+    }
+}
+
+fn grid_state(grid: TetMesh, s_prior: Vec<f32>, domain: Domain, band_inside: f32, offset_bound: f32) -> GridState {
+    let boundary = grid.boundary_vertices();
+    let active: Vec<u32> = (0..grid.vertices.len() as u32).filter(|&v| s_prior[v as usize] > -band_inside).collect();
+    let x_active = active.iter().flat_map(|&v| domain.x(grid.vertices[v as usize])).collect();
+    GridState { grid, s_prior, boundary, active, x_active, offset_bound }
+}
+
+/// Everything one step computes from the field.
+struct Evaluated {
+    sdf: Vec<f32>,
+    offsets: Vec<Vec3>,
+    /// Raw field outputs of the active vertices (4 each).
+    raw: Vec<f32>,
+}
+
+fn evaluate(field: &Field<f32>, state: &GridState, form: SdfForm) -> Evaluated {
+    let n = state.grid.vertices.len();
+    let raw = field.forward(&state.x_active);
+    let no = field.outputs();
+    let mut sdf = state.s_prior.clone();
+    let mut offsets = vec![Vec3::ZERO; n];
+    for (k, &v) in state.active.iter().enumerate() {
+        let o = &raw[k * no..(k + 1) * no];
+        sdf[v as usize] = match form {
+            SdfForm::Residual => state.s_prior[v as usize] + o[0],
+            SdfForm::Absolute => o[0],
+        };
+        if no >= 4 {
+            offsets[v as usize] = Vec3::new(o[1].tanh(), o[2].tanh(), o[3].tanh()) * state.offset_bound;
+        }
+    }
+    // The grid's outer boundary is always outside, so the surface closes inside the grid.
+    close_at_boundary(&mut sdf, &state.boundary, 1e-4);
+    Evaluated { sdf, offsets, raw }
+}
+
+struct StepLosses {
+    terms: LossTerms,
+    /// ∂L/∂(mesh vertex positions), unit-normalised space.
+    d_positions: Vec<Vec3>,
+}
+
+/// All image and mesh losses of one step on the extracted mesh `positions_u` (unit space).
+#[allow(clippy::too_many_arguments)]
+fn step_losses(
+    profile: &GeometryProfile,
+    view: &View,
+    frame_unit: &UnitFrame,
+    positions_u: &[Vec3],
+    triangles: &[[u32; 3]],
+    t: usize,
+    signals: Signals,
+    want_grad: bool,
+) -> Result<StepLosses> {
+    let metres: Vec<Vec3> = positions_u.iter().map(|&u| frame_unit.to_metres(u)).collect();
+    let raster = diff::rasterize(&view.camera, &metres, triangles)?;
+    let arrays: Vec<V3<f32>> = diff::to_arrays(&metres);
+    let frame = Frame::new(&view.camera, &arrays, triangles, &raster)?;
+    let table = EdgeTable::of(triangles);
+    let topology = Topology { neighbours: table.neighbours() };
+    let mut d_metres = vec![[0.0f32; 3]; metres.len()];
+    let mut terms = LossTerms::default();
+    let add = |acc: &mut Vec<V3<f32>>, g: &[V3<f32>], w: f32| {
+        for (a, g) in acc.iter_mut().zip(g) {
+            for c in 0..3 {
+                a[c] += w * g[c];
+            }
+        }
+    };
+    let coverage = frame.coverage();
+    let covered: Vec<bool> = raster.triangle.iter().map(|&t| t != NO_TRIANGLE).collect();
+    let (inter, union) = covered
+        .iter()
+        .zip(&view.mask_bool)
+        .fold((0u32, 0u32), |(i, u), (&a, &b)| (i + (a && b) as u32, u + (a || b) as u32));
+    terms.mask_iou = inter as f32 / union.max(1) as f32;
+    if signals.mask {
+        let (aa, pairs) = frame.antialias(&topology, &coverage, 1)?;
+        let (value, d_aa) = l_sil(&aa, &view.mask, &view.d_out, &view.d_in, profile.lambda_edge);
+        terms.l_sil = value;
+        if want_grad {
+            let scaled: Vec<f32> = d_aa.iter().map(|g| g * profile.lambda_sil).collect();
+            let (_, g) = frame.antialias_backward(&pairs, &coverage, 1, &scaled)?;
+            add(&mut d_metres, &g, 1.0);
+        }
+    }
+    if let Some(sensor) = &view.depth {
+        let rendered = frame.depth();
+        let (value, g) = l_depth(&rendered, &covered, sensor, &view.mask_bool, 0.02, 0.15);
+        terms.l_depth = value;
+        if want_grad && value > 0.0 {
+            let g: Vec<f32> = g.iter().map(|x| x * profile.lambda_depth).collect();
+            add(&mut d_metres, &frame.depth_backward(&g)?, 1.0);
+        }
+    }
+    let lambda_n = lambda_norm(profile.lambda_norm_base, t, profile.t_coarse, profile.t_fine);
+    if let Some(estimated) = &view.normals {
+        let vn = diff::vertex_normals(&arrays, triangles);
+        let flat: Vec<f32> = vn.iter().flatten().copied().collect();
+        let world = frame.interpolate(&flat, 3)?;
+        let cam = diff::rotate_to_camera(&frame.camera, &world);
+        let valid: Vec<bool> =
+            (0..covered.len()).map(|i| covered[i] && estimated[3 * i..3 * i + 3].iter().any(|&v| v != 0.0)).collect();
+        let (value, g) = l_norm(&cam, estimated, &valid);
+        terms.l_norm = value;
+        if want_grad && lambda_n > 0.0 {
+            let g: Vec<f32> = g.iter().map(|x| x * lambda_n).collect();
+            let g_world = diff::rotate_to_camera_backward(&frame.camera, &g);
+            let (g_attr, _) = frame.interpolate_backward(&flat, 3, &g_world)?;
+            let g_vn: Vec<V3<f32>> = g_attr.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+            add(&mut d_metres, &diff::vertex_normals_backward(&arrays, triangles, &g_vn), 1.0);
+        }
+    }
+    let unit_arrays: Vec<V3<f32>> = diff::to_arrays(positions_u);
+    let (lap, g_lap) = l_lap(&unit_arrays, &table.edges);
+    terms.l_lap = lap;
+    let inv_scale = 1.0 / frame_unit.scale;
+    let d_positions = if want_grad {
+        d_metres
+            .iter()
+            .zip(&g_lap)
+            .map(|(m, l)| Vec3::from_array(*m) * inv_scale + Vec3::from_array(*l) * profile.lambda_lap)
+            .collect()
+    } else {
+        Vec::new()
+    };
+    Ok(StepLosses { terms, d_positions })
+}
+
+/// Runs the geometry stage from the fitted body and the photo's signals to the clothed surface.
+pub fn reconstruct_geometry(input: &GeometryInput, profile: &GeometryProfile) -> Result<ClothedGeometry> {
+    reconstruct_geometry_guided(input, profile, &mut NoGuidance)
+}
+
+pub fn reconstruct_geometry_guided(
+    input: &GeometryInput,
+    profile: &GeometryProfile,
+    guidance: &mut dyn Guidance,
+) -> Result<ClothedGeometry> {
+    let started = Instant::now();
+    let mut report =
+        GeometryReport { profile: profile.name.into(), guidance: guidance.name().into(), ..Default::default() };
+    let body = input.body;
+    let nb = body.body_vertex_count;
+    if input.fit.posed_vertices.len() < nb || input.fit.posed_vertices[..nb].iter().any(|p| !p.is_finite()) {
+        return Err(Error::Invalid("geometry stage: the body fit has no finite posed body".into()));
+    }
+    let view = input_view(input, profile.render_height)?;
+
+    // The clothed prior, the unit frame, the shell and the grid.
+    let t = Instant::now();
+    let prior = prior::clothed_prior(body, input.fit, &input.camera, input.mask, input.signals.prior_thickness);
+    report.prior_measurements = prior.measured;
+    let frame_unit = UnitFrame::of(&input.fit.posed_vertices[..nb])?;
+    let body_unit: Vec<Vec3> = input.fit.posed_vertices[..nb].iter().map(|&p| frame_unit.to_unit(p)).collect();
+    let prior_unit: Vec<Vec3> = prior.positions.iter().map(|&p| frame_unit.to_unit(p)).collect();
+    let body_sdf = MeshSdf::new(&body_unit, &body.triangles)?;
+    let prior_sdf = MeshSdf::new(&prior_unit, &body.triangles)?;
+    let (lo, hi) = body_unit.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
+    let max_thickness = prior.thickness.iter().copied().fold(0.0f32, f32::max) * frame_unit.scale;
+    let h = profile.grid_spacing;
+    let shell = outer_shell(&body_sdf, lo, hi, SHELL_OFFSET + max_thickness, (1.5 * h).max(0.02), SHELL_DECIMATE)?;
+    let shell_sdf = MeshSdf::new(&shell.mesh.positions, &shell.mesh.triangles)?;
+    let grid = shell_grid(&shell_sdf, &shell.mesh.positions, h)?;
+    report.timings.push(("prior + shell + grid", t.elapsed()));
+
+    let t = Instant::now();
+    let (glo, ghi) = grid.vertices.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, u), p| (l.min(*p), u.max(*p)));
+    let domain = Domain { lo: glo - Vec3::splat(h), inv: (ghi - glo + Vec3::splat(2.0 * h)).recip() };
+    let s_prior = prior_sdf.signed_distances(&grid.vertices);
+    report.grid_vertices = grid.vertices.len();
+    report.grid_tets = grid.tets.len();
+    let mut state = grid_state(grid, s_prior, domain, profile.band_inside, 0.5 * h);
+    let mut field = Field::<f32>::new(profile.field.clone(), 0x7ec4)?;
+    let mut opt = Adam::for_field(&field, profile.table_lr, profile.mlp_lr, profile.weight_decay);
+    match profile.sdf_form {
+        SdfForm::Residual => {
+            // Ψ_g = 0 at the start: the surface is the prior's, L_init = 0.
+            let dims = field.mlp.config.layer_dims();
+            let last = *field.mlp.config.layer_offsets().last().expect("an MLP has layers");
+            let (i, o) = *dims.last().expect("an MLP has layers");
+            field.mlp.params[last..last + i * o + o].iter_mut().for_each(|p| *p = 0.0);
+            report.l_init = 0.0;
+        }
+        SdfForm::Absolute => {
+            let init = InitConfig { steps: profile.init_steps, ..Default::default() };
+            let target = InitTarget { sdf: &prior_sdf, positions: &prior_unit, triangles: &body.triangles, lo: glo, hi: ghi };
+            let map = |points: &[Vec3]| points.iter().flat_map(|&p| domain.x(p)).collect();
+            report.l_init = fit_init_with(&mut field, &mut opt, &target, &init, map)?.last_mse;
+        }
+    }
+    report.timings.push(("L_init", t.elapsed()));
+
+    let deadline = started + profile.time_budget;
+    let mut ws = MtWorkspace::default();
+    let mut mt_grads = MtGrads::default();
+    let mut tape = Tape::default();
+    let mut grads = field.zero_grads();
+    let mut mark = vec![u32::MAX; state.grid.vertices.len()];
+    let total = profile.t_coarse + profile.t_fine;
+    let mut phase_start = Instant::now();
+    let mut step = 0;
+    while step < total {
+        if step == profile.t_coarse {
+            report.timings.push(("optimise coarse", phase_start.elapsed()));
+            let t = Instant::now();
+            // Subdivide the surface tets; new vertices ask the field (and the prior) like the old ones.
+            let ev = evaluate(&field, &state, profile.sdf_form);
+            let sub = subdivide_surface_tets(&state.grid, &ev.sdf, |points| prior_sdf.signed_distances(points))?;
+            let s_prior = prior_sdf.signed_distances(&sub.grid.vertices);
+            report.fine_grid_tets = sub.grid.tets.len();
+            state = grid_state(sub.grid, s_prior, domain, profile.band_inside, 0.25 * h);
+            mark = vec![u32::MAX; state.grid.vertices.len()];
+            report.timings.push(("subdivide", t.elapsed()));
+            phase_start = Instant::now();
+        }
+        if Instant::now() > deadline {
+            report.stopped_by_time = true;
+            break;
+        }
+        let ev = evaluate(&field, &state, profile.sdf_form);
+        let mesh = marching_tets_with(&state.grid, &ev.sdf, Some(&ev.offsets), &mut ws)?;
+        if mesh.is_empty() {
+            return Err(Error::Invalid(format!("geometry stage: the surface vanished at step {step}")));
+        }
+        let losses = step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, true)?;
+        if step == 0 {
+            report.start = losses.terms;
+        }
+        report.end = losses.terms;
+        marching_tets_backward(&state.grid, &ev.sdf, Some(&ev.offsets), &mesh, &losses.d_positions, &mut mt_grads)?;
+        let d_sdf = &mut mt_grads.d_sdf;
+        for &b in &state.boundary {
+            d_sdf[b as usize] = 0.0;
+        }
+        // Only the vertices of crossing edges have a gradient: run Ψ_g's backward on those alone.
+        let no = field.outputs();
+        let position_of: Vec<usize> = {
+            let mut index = vec![usize::MAX; state.grid.vertices.len()];
+            for (k, &v) in state.active.iter().enumerate() {
+                index[v as usize] = k;
+            }
+            index
+        };
+        let mut subset: Vec<u32> = Vec::new();
+        for &[a, b] in &mesh.vertex_edges {
+            for v in [a, b] {
+                if mark[v as usize] != step as u32 && position_of[v as usize] != usize::MAX {
+                    mark[v as usize] = step as u32;
+                    subset.push(v);
+                }
+            }
+        }
+        let x_sub: Vec<f32> =
+            subset.iter().flat_map(|&v| state.x_active[3 * position_of[v as usize]..3 * position_of[v as usize] + 3].to_vec()).collect();
+        let d_off = mt_grads.d_offsets.as_ref();
+        let mut d_out = vec![0.0f32; subset.len() * no];
+        for (k, &v) in subset.iter().enumerate() {
+            let v = v as usize;
+            let raw = &ev.raw[position_of[v] * no..(position_of[v] + 1) * no];
+            d_out[k * no] = mt_grads.d_sdf[v];
+            if no >= 4 {
+                let g = d_off.map_or(Vec3::ZERO, |d| d[v]);
+                for c in 0..3 {
+                    let th = raw[1 + c].tanh();
+                    d_out[k * no + 1 + c] = g[c] * state.offset_bound * (1.0 - th * th);
+                }
+            }
+        }
+        // Reset the MT gradients (only the crossing edges' vertices were written) for the next step.
+        for &[a, b] in &mesh.vertex_edges {
+            mt_grads.d_sdf[a as usize] = 0.0;
+            mt_grads.d_sdf[b as usize] = 0.0;
+            if let Some(d) = mt_grads.d_offsets.as_mut() {
+                d[a as usize] = Vec3::ZERO;
+                d[b as usize] = Vec3::ZERO;
+            }
+        }
+        if !subset.is_empty() {
+            field.forward_train(&x_sub, &mut tape);
+            grads.zero();
+            field.backward(&x_sub, &mut tape, &d_out, &mut grads, None);
+            opt.step_field(&mut field, &grads);
+        }
+        step += 1;
+        if step <= profile.t_coarse {
+            report.steps_coarse = step;
+        } else {
+            report.steps_fine = step - profile.t_coarse;
+        }
+    }
+    report.timings.push((if step > profile.t_coarse { "optimise fine" } else { "optimise coarse" }, phase_start.elapsed()));
+
+    // Extraction.
+    let t = Instant::now();
+    let ev = evaluate(&field, &state, profile.sdf_form);
+    let mesh = marching_tets_with(&state.grid, &ev.sdf, Some(&ev.offsets), &mut ws)?;
+    let final_terms = step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, false)?;
+    report.end = final_terms.terms;
+    let metres: Vec<Vec3> = mesh.positions.iter().map(|&u| frame_unit.to_metres(u)).collect();
+    let (positions, triangles) = extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles)?;
+    report.triangles = triangles.len();
+    report.timings.push(("extract", t.elapsed()));
+    Ok(ClothedGeometry { positions, triangles, report })
+}
