@@ -43,11 +43,13 @@ pub struct BoothConfig {
     /// Another lens: horizontal field of view in degrees (the camera model's own otherwise).
     pub hfov_deg: Option<f32>,
     pub texture_size: u32,
+    /// What a sampled guest wears; None: the fitted layers, as [`Subject::sample`].
+    pub wardrobe: Option<crate::Wardrobe>,
 }
 
 impl BoothConfig {
     pub fn new(seed: u64, camera: CameraModel) -> Self {
-        BoothConfig { seed, camera, resolution: None, hfov_deg: None, texture_size: 1024 }
+        BoothConfig { seed, camera, resolution: None, hfov_deg: None, texture_size: 1024, wardrobe: None }
     }
 }
 
@@ -88,7 +90,8 @@ impl SimulatedBooth {
     pub fn new(model: &BodyModel, config: BoothConfig) -> SimulatedBooth {
         let mut rng = SplitMix64::new(config.seed);
         let backdrop = Backdrop::sample(&mut rng);
-        let subject = Subject::sample(model, rng.next_u64(), config.texture_size);
+        let wardrobe = config.wardrobe.unwrap_or(crate::Wardrobe::Fitted);
+        let subject = Subject::sample_dressed(model, rng.next_u64(), config.texture_size, wardrobe);
         let (mesh, albedo) = (subject.mesh.clone(), subject.albedo.clone());
         Self::build(config, rng, backdrop, Some(subject), mesh, albedo)
     }

@@ -9,7 +9,9 @@
 mod backdrop;
 mod booth;
 mod subject;
+mod wardrobe;
 
 pub use backdrop::Backdrop;
 pub use booth::{BoothConfig, CameraModel, GroundTruth, SimulatedBooth};
 pub use subject::{Stance, Subject};
+pub use wardrobe::{Garment, Wardrobe};
