@@ -19,6 +19,8 @@ pub struct DemoOptions {
     pub render_size: u32,
     /// Render the booth at this resolution instead of the camera's own (tests use small frames).
     pub resolution: Option<(u32, u32)>,
+    /// The geometry stage's profile; None writes the body-prior avatar.
+    pub geometry: Option<lifelike_core::geometry::GeometryProfile>,
 }
 
 impl Default for DemoOptions {
@@ -30,6 +32,7 @@ impl Default for DemoOptions {
             texture_size: 1024,
             render_size: 512,
             resolution: None,
+            geometry: Some(lifelike_core::geometry::GeometryProfile::booth()),
         }
     }
 }
@@ -85,6 +88,7 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, String> {
         avatar_name: format!("lifelike-avatar-{}", options.seed),
         texture_size: options.texture_size,
         render_size: options.render_size,
+        stages: lifelike_core::pipeline::StageOptions { geometry: options.geometry.clone(), ..Default::default() },
     };
     let mut session = Session { body: &body, models: &models, options: &session_options };
     let mut report = session.run(&mut booth, calibration)?;
@@ -92,7 +96,7 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, String> {
     report.steps.insert(1, ("simulate booth scene", booth_time));
 
     let truth = booth.ground_truth();
-    let result = report.result.as_ref().expect("a finished session keeps its result");
+    let result = &report.result.as_ref().expect("a finished session keeps its result").prior;
     let fingers = ["Thumb", "Index", "Middle", "Ring", "Pinky"];
     let subject = truth.subject.expect("a simulated guest has a true body");
     let (true_joints, fitted_joints) = (subject.joints(), result.fit.joints());

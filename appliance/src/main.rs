@@ -8,8 +8,10 @@ use std::process::ExitCode;
 
 const USAGE: &str = "usage:
   lifelike demo [--seed N] [--out DIR] [--camera webcam|oak] [--texture-size N] [--render-size N]
-  lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N]
-  lifelike eval [--set ci|dev] [--subject FILE.glb]... [--profile booth|small] [--camera webcam|oak] [--out DIR]";
+                [--geometry booth|paper|ci|off]
+  lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
+  lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED]... [--profile booth|small] [--camera webcam|oak]
+                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness]
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -26,7 +28,9 @@ fn main() -> ExitCode {
             )
         }),
         Some("reconstruct") => parse_reconstruct(&args[1..])
-            .and_then(|(photo, out, size)| lifelike_appliance::reconstruct::run(&photo, &out, size)),
+            .and_then(|(photo, out, size, geometry)| {
+                lifelike_appliance::reconstruct::run(&photo, &out, size, geometry.as_ref())
+            }),
         _ => {
             eprintln!("{USAGE}");
             return ExitCode::from(2);
@@ -65,25 +69,40 @@ fn parse_demo(args: &[String]) -> Result<DemoOptions, String> {
             }
             "--texture-size" => options.texture_size = number(flag, it.next())?.clamp(16, 8192) as u32,
             "--render-size" => options.render_size = number(flag, it.next())?.clamp(16, 4096) as u32,
+            "--geometry" => options.geometry = geometry_profile(it.next())?,
             other => return Err(format!("unknown option {other}\n{USAGE}")),
         }
     }
     Ok(options)
 }
 
-fn parse_reconstruct(args: &[String]) -> Result<(std::path::PathBuf, std::path::PathBuf, u32), String> {
+fn geometry_profile(value: Option<&String>) -> Result<Option<lifelike_core::geometry::GeometryProfile>, String> {
+    match value.map(String::as_str) {
+        Some("off") => Ok(None),
+        Some(name) => lifelike_core::geometry::GeometryProfile::named(name)
+            .map(Some)
+            .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off")),
+        None => Err(format!("--geometry needs a value\n{USAGE}")),
+    }
+}
+
+type ReconstructArgs = (std::path::PathBuf, std::path::PathBuf, u32, Option<lifelike_core::geometry::GeometryProfile>);
+
+fn parse_reconstruct(args: &[String]) -> Result<ReconstructArgs, String> {
     let (mut photo, mut out, mut size) = (None, None, 1024u32);
+    let mut geometry = lifelike_core::geometry::GeometryProfile::named("booth");
     let mut it = args.iter();
     while let Some(arg) = it.next() {
         match arg.as_str() {
             "--out" => out = it.next().cloned(),
             "--texture-size" => size = number(arg, it.next())?.clamp(16, 8192) as u32,
+            "--geometry" => geometry = geometry_profile(it.next())?,
             flag if flag.starts_with("--") => return Err(format!("unknown option {flag}\n{USAGE}")),
             path => photo = Some(path.to_string()),
         }
     }
     match (photo, out) {
-        (Some(p), Some(o)) => Ok((p.into(), o.into(), size)),
+        (Some(p), Some(o)) => Ok((p.into(), o.into(), size, geometry)),
         _ => Err(format!("reconstruct needs a photo and --out\n{USAGE}")),
     }
 }
@@ -107,7 +126,14 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         let mut value = || it.next().cloned().ok_or_else(|| format!("{flag} needs a value\n{USAGE}"));
         match flag.as_str() {
             "--set" => set = Some(value()?),
-            "--subject" => files.push(SubjectSpec::File(value()?.into())),
+            "--subject" => {
+                let v = value()?;
+                files.push(match v.strip_prefix("sim:").map(str::parse::<u64>) {
+                    Some(Ok(seed)) => SubjectSpec::Sim(seed),
+                    Some(Err(_)) => return Err(format!("--subject {v}: expected sim:SEED or a glTF file")),
+                    None => SubjectSpec::File(v.into()),
+                })
+            }
             "--profile" => {
                 options.profile = match value()?.as_str() {
                     "booth" => Profile::Booth,

@@ -5,7 +5,8 @@
 use crate::storage::write_atomically;
 use glam::Vec3;
 use lifelike_core::body::BodyModel;
-use lifelike_core::body_prior::{BodyPriorInput, reconstruct};
+use lifelike_core::body_prior::BodyPriorInput;
+use lifelike_core::pipeline::{StageOptions, reconstruct};
 use lifelike_core::camera::Camera;
 use lifelike_core::person::PersonModels;
 use std::path::Path;
@@ -63,13 +64,21 @@ pub fn assumed_camera(width: u32, height: u32) -> Camera {
     Camera::look_at(Vec3::new(0.0, 1.0, 3.0), Vec3::new(0.0, 1.0, 0.0), Vec3::Y, width, height, vfov)
 }
 
-pub fn run(photo: &Path, out: &Path, texture_size: u32) -> Result<String, String> {
+/// `geometry`: the geometry stage's profile (None: the body-prior avatar).
+pub fn run(
+    photo: &Path,
+    out: &Path,
+    texture_size: u32,
+    geometry: Option<&lifelike_core::geometry::GeometryProfile>,
+) -> Result<String, String> {
     let image = decode_photo(photo)?;
     let body = BodyModel::load_default().map_err(|e| format!("cannot load the body model: {e}"))?;
     let models = PersonModels::load_default().map_err(|e| format!("cannot load the person models: {e}"))?;
     let camera = assumed_camera(image.width(), image.height());
     let input = BodyPriorInput { photo: &image, clean_plate: None, depth: None, camera, texture_size };
-    let result = reconstruct(&models, &body, &input).map_err(|e| format!("{}: {e}", photo.display()))?;
+    let result =
+        reconstruct(&models, &body, &input, &StageOptions { geometry: geometry.cloned(), ..Default::default() })
+            .map_err(|e| format!("{}: {e}", photo.display()))?;
     let glb = result.avatar.to_glb("lifelike-avatar").map_err(|e| format!("GLB export: {e}"))?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
@@ -77,10 +86,11 @@ pub fn run(photo: &Path, out: &Path, texture_size: u32) -> Result<String, String
     write_atomically(out, &glb).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
     let total: f64 = result.timings.iter().map(|t| t.1.as_secs_f64()).sum();
     Ok(format!(
-        "wrote {} ({:.2} MB) in {:.1} s; {:.0}% of the texture seen in the photo",
+        "wrote {} ({:.2} MB) in {:.1} s: {} avatar; {:.0}% of the texture seen in the photo",
         out.display(),
         glb.len() as f64 / 1e6,
         total,
-        100.0 * result.texture.seen_fraction
+        result.kind,
+        100.0 * result.prior.texture.seen_fraction
     ))
 }

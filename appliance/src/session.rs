@@ -1,10 +1,11 @@
-//! One guest's session: clean plate, photo, body-prior reconstruction, animated GLB to the USB stick, and
-//! turntable renders beside the input photo.
+//! One guest's session: clean plate, photo, reconstruction (body prior, then TeCH's geometry stage), animated
+//! GLB to the USB stick, and turntable renders beside the input photo.
 
 use crate::storage::write_atomically;
 use glam::Affine3A;
 use lifelike_core::body::{BodyModel, Pose, StandardPose};
-use lifelike_core::body_prior::{BodyPrior, BodyPriorInput, reconstruct};
+use lifelike_core::body_prior::BodyPriorInput;
+use lifelike_core::pipeline::{Reconstruction, StageOptions, reconstruct};
 use lifelike_core::frame::FrameSource;
 use lifelike_core::image::LinearImage;
 use lifelike_core::person::PersonModels;
@@ -20,6 +21,7 @@ pub struct SessionOptions {
     pub avatar_name: String,
     pub texture_size: u32,
     pub render_size: u32,
+    pub stages: StageOptions,
 }
 
 pub struct Session<'a> {
@@ -33,12 +35,13 @@ pub struct SessionReport {
     pub glb: PathBuf,
     pub glb_bytes: usize,
     pub images: Vec<PathBuf>,
-    pub result: Option<BodyPrior>,
+    pub result: Option<Reconstruction>,
 }
 
 impl std::fmt::Display for SessionReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if let Some(r) = &self.result {
+        if let Some(run) = &self.result {
+            let r = &run.prior;
             let p = &r.fit.params;
             writeln!(
                 f,
@@ -52,6 +55,30 @@ impl std::fmt::Display for SessionReport {
                 r.fit.iterations,
                 100.0 * r.texture.seen_fraction
             )?;
+            writeln!(f, "avatar kind: {}", run.kind)?;
+            if let Some(g) = &run.clothed {
+                let r = &g.report;
+                let optimise: f64 = r.timings.iter().map(|t| t.1.as_secs_f64()).sum();
+                writeln!(
+                    f,
+                    "geometry stage ({} profile, guidance {}): {} + {} steps ({:.1}/s) on {} tets ({} after subdivision), {} triangles, {:.1} s{}",
+                    r.profile,
+                    r.guidance,
+                    r.steps_coarse,
+                    r.steps_fine,
+                    r.steps_per_second(),
+                    r.grid_tets,
+                    r.fine_grid_tets,
+                    r.triangles,
+                    optimise,
+                    if r.stopped_by_time { " (stopped by its time budget)" } else { "" }
+                )?;
+                writeln!(
+                    f,
+                    "  losses start -> end: L_sil {:.5} -> {:.5}, L_depth {:.5} -> {:.5}, L_lap {:.2e} -> {:.2e}; input-view IoU {:.3} -> {:.3}",
+                    r.start.l_sil, r.end.l_sil, r.start.l_depth, r.end.l_depth, r.start.l_lap, r.end.l_lap, r.start.mask_iou, r.end.mask_iou
+                )?;
+            }
         }
         for (step, time) in &self.steps {
             writeln!(f, "  {step:<28} {:>8.1} ms", time.as_secs_f64() * 1e3)?;
@@ -91,7 +118,8 @@ impl Session<'_> {
             camera,
             texture_size: o.texture_size,
         };
-        let result = reconstruct(self.models, self.body, &input).map_err(|e| format!("reconstruction: {e}"))?;
+        let result =
+            reconstruct(self.models, self.body, &input, &o.stages).map_err(|e| format!("reconstruction: {e}"))?;
         steps.extend(result.timings.iter().cloned());
 
         let t = Instant::now();
@@ -118,8 +146,9 @@ impl Session<'_> {
             .write_to(&mut std::io::Cursor::new(&mut photo_png), image::ImageFormat::Png)
             .map_err(|e| e.to_string())?;
         save("photo.png", photo_png)?;
-        let mask = image::GrayImage::from_fn(result.mask.width, result.mask.height, |x, y| {
-            image::Luma([255 * result.mask.inside[(y * result.mask.width + x) as usize] as u8])
+        let person = &result.prior.mask;
+        let mask = image::GrayImage::from_fn(person.width, person.height, |x, y| {
+            image::Luma([255 * person.inside[(y * person.width + x) as usize] as u8])
         });
         let mut mask_png = Vec::new();
         mask.write_to(&mut std::io::Cursor::new(&mut mask_png), image::ImageFormat::Png).map_err(|e| e.to_string())?;

@@ -51,9 +51,12 @@ fn the_demo_booth_session_writes_an_avatar_that_passes_the_validator() {
         texture_size: 256,
         render_size: 64,
         resolution: Some((640, 360)),
+        geometry: lifelike_core::geometry::GeometryProfile::named("ci"),
         ..Default::default()
     };
     let report = lifelike_appliance::demo::run(&options).expect("demo runs");
+    let run = report.session.result.as_ref().expect("the session keeps its result");
+    assert_eq!(run.kind, lifelike_core::pipeline::AvatarKind::Clothed, "the demo writes the clothed avatar");
     assert!(report.session.glb.starts_with(options.out_dir.join("usb")), "the avatar goes to the USB stick");
     assert_validates(&report.session.glb);
     for image in &report.session.images {

@@ -33,6 +33,8 @@ fn booth_sessions_meet_the_mask_and_fit_limits() {
             texture_size: 512,
             render_size: 64,
             resolution: None,
+            // These sessions check the mask and the fit; the geometry stage has its own tests.
+            geometry: None,
         };
         let report = run(&options).expect("session runs");
         let s = &report.score;
@@ -154,25 +156,26 @@ fn reconstruct_turns_a_photo_file_into_a_valid_avatar_and_refuses_bad_files_clea
     use lifelike_appliance::reconstruct::run as reconstruct;
     let (person, empty) = photo_files();
     let out = scratch("from-photo.glb");
-    let summary = reconstruct(&person, &out, 256).expect("a photo of a person reconstructs");
+    let ci = lifelike_core::geometry::GeometryProfile::named("ci");
+    let summary = reconstruct(&person, &out, 256, ci.as_ref()).expect("a photo of a person reconstructs");
     assert!(summary.contains("wrote"));
     let report = validate_glb(&out).unwrap();
     assert!(report.errors == 0 && report.warnings == 0, "{report}");
 
-    let err = reconstruct(&empty, &scratch("none.glb"), 256).unwrap_err();
+    let err = reconstruct(&empty, &scratch("none.glb"), 256, None).unwrap_err();
     assert!(err.contains("no person"), "{err}");
     assert!(!scratch("none.glb").exists(), "no file is written for a failed reconstruction");
 
     let bytes = std::fs::read(&person).unwrap();
     let truncated = scratch("truncated.jpg");
     std::fs::write(&truncated, &bytes[..bytes.len() / 3]).unwrap();
-    let err = reconstruct(&truncated, &scratch("t.glb"), 256).unwrap_err();
+    let err = reconstruct(&truncated, &scratch("t.glb"), 256, None).unwrap_err();
     assert!(err.contains("truncated.jpg") && err.contains("not a readable"), "{err}");
     let garbage = scratch("garbage.png");
     std::fs::write(&garbage, b"\x89PNG\r\n\x1a\nnot really a png at all").unwrap();
-    let err = reconstruct(&garbage, &scratch("g.glb"), 256).unwrap_err();
+    let err = reconstruct(&garbage, &scratch("g.glb"), 256, None).unwrap_err();
     assert!(err.contains("garbage.png") && err.contains("not a readable"), "{err}");
-    let err = reconstruct(&scratch("missing.jpg"), &scratch("m.glb"), 256).unwrap_err();
+    let err = reconstruct(&scratch("missing.jpg"), &scratch("m.glb"), 256, None).unwrap_err();
     assert!(err.contains("cannot read"), "{err}");
 }
 
@@ -208,6 +211,7 @@ fn a_pulled_usb_stick_fails_the_session_clearly_and_leaves_no_partial_file() {
         avatar_name: "guest".into(),
         texture_size: 128,
         render_size: 32,
+        stages: lifelike_core::pipeline::StageOptions { geometry: None, ..Default::default() },
     };
     let mut session = lifelike_appliance::session::Session { body: &body, models: &models, options: &options };
     let calibration = booth.camera().world_to_camera;

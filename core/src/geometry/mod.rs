@@ -68,6 +68,9 @@ pub struct GeometryProfile {
     pub lambda_norm_base: f32,
     pub lambda_lap: f32,
     pub lambda_sds: f32,
+    /// L_prior: Ψ_g's residual at the surface vertices, squared (booth only: keeps what no signal sees at the
+    /// clothed prior against the hash collisions of the silhouette's updates).
+    pub lambda_prior: f32,
     pub table_lr: f32,
     pub mlp_lr: f32,
     pub weight_decay: f32,
@@ -87,9 +90,9 @@ impl GeometryProfile {
             dims: 3,
             levels: 8,
             features_per_level: 2,
-            log2_table_size: 16,
+            log2_table_size: 18,
             base_resolution: 8,
-            max_resolution: 256,
+            max_resolution: 128,
         };
         let mlp = MlpConfig::tech_geometry(grid.output_dim() as u32);
         GeometryProfile {
@@ -99,13 +102,14 @@ impl GeometryProfile {
             sdf_form: SdfForm::Residual,
             init_steps: 0,
             t_coarse: 160,
-            t_fine: 100,
+            t_fine: 60,
             lambda_sil: 1.0,
             lambda_edge: 0.5,
             lambda_depth: 2.0,
             lambda_norm_base: 0.5,
-            lambda_lap: 2.0,
+            lambda_lap: 8.0,
             lambda_sds: 0.0,
+            lambda_prior: 2.0,
             table_lr: 4e-3,
             mlp_lr: 2e-3,
             weight_decay: 5e-4,
@@ -133,6 +137,7 @@ impl GeometryProfile {
             lambda_norm_base: 1e4,
             lambda_lap: 1e4,
             lambda_sds: 1.0,
+            lambda_prior: 0.0,
             table_lr: 1e-3,
             mlp_lr: 1e-3,
             weight_decay: 5e-4,
@@ -610,6 +615,9 @@ pub fn reconstruct_geometry_guided(
             let v = v as usize;
             let raw = &ev.raw[position_of[v] * no..(position_of[v] + 1) * no];
             d_out[k * no] = mt_grads.d_sdf[v];
+            if profile.sdf_form == SdfForm::Residual {
+                d_out[k * no] += 2.0 * profile.lambda_prior * raw[0] / subset.len() as f32;
+            }
             if no >= 4 {
                 let g = d_off.map_or(Vec3::ZERO, |d| d[v]);
                 for c in 0..3 {
