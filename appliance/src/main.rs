@@ -11,7 +11,7 @@ const USAGE: &str = "usage:
                 [--geometry booth|paper|ci|off]
   lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED]... [--profile booth|small] [--camera webcam|oak]
-                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness]
+                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness]";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
