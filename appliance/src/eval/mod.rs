@@ -66,6 +66,8 @@ pub struct Scores {
 #[derive(Clone, Debug)]
 pub struct SubjectResult {
     pub name: String,
+    /// Garment kind of the subject ("fitted", "skirt", ..., "file").
+    pub kind: String,
     /// (method, scores) for the pipeline and the baselines.
     pub methods: Vec<(String, Scores)>,
     /// Wall time of each reconstruction stage, milliseconds.
@@ -113,7 +115,7 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
         let mut config = BoothConfig::new(
             match spec {
-                SubjectSpec::Sim(seed) => *seed,
+                SubjectSpec::Sim(seed) | SubjectSpec::SimWearing(seed, _) => *seed,
                 SubjectSpec::File(_) => 1000 + k as u64,
             },
             options.camera,
@@ -126,6 +128,10 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         let texture_size = config.texture_size;
         let mut booth = match spec {
             SubjectSpec::Sim(_) => SimulatedBooth::new(&body, config),
+            SubjectSpec::SimWearing(_, wardrobe) => {
+                config.wardrobe = Some(*wardrobe);
+                SimulatedBooth::new(&body, config)
+            }
             SubjectSpec::File(path) => {
                 let (mesh, albedo) = load_mesh_file(path)?;
                 SimulatedBooth::with_guest_mesh(config, mesh, albedo)
@@ -217,7 +223,7 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             save_png(&dir.join(format!("{file}_flip.png")), &LinearImage::hstack(&s.flip_maps))?;
             scored.push((method.to_string(), s.scores));
         }
-        results.push(SubjectResult { name, methods: scored, stages_ms });
+        results.push(SubjectResult { name, kind: spec.garment_kind().into(), methods: scored, stages_ms });
     }
     let peak = peak_rss_mb();
     let total_s = started.elapsed().as_secs_f64();
@@ -300,6 +306,19 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
     }
     for (m, s) in &mean {
         row(&mut md, "**mean**", m, s, None);
+    }
+    // Per garment kind, when the set has more than one.
+    let mut kinds: Vec<&str> = results.iter().map(|r| r.kind.as_str()).collect();
+    kinds.sort_unstable();
+    kinds.dedup();
+    if kinds.len() > 1 {
+        md.push_str("\n### Per garment kind (means)\n\n| kind | method | Chamfer | P2S | Normal | PSNR | SSIM | FLIP | |\n|---|---|---|---|---|---|---|---|---|\n");
+        for kind in kinds {
+            let group: Vec<SubjectResult> = results.iter().filter(|r| r.kind == kind).cloned().collect();
+            for (m, s) in &means(&group) {
+                row(&mut md, &format!("{kind} ({})", group.len()), m, s, None);
+            }
+        }
     }
     (serde_json::to_string_pretty(&doc).expect("plain JSON"), md)
 }

@@ -3,21 +3,34 @@
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use lifelike_core::image::LinearImage;
 use lifelike_core::mesh::{SkinnedMesh, vertex_normals};
+use lifelike_sim::Wardrobe;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum SubjectSpec {
-    /// A simulated guest of this seed (body, outfit, stance, backdrop, camera placement).
+    /// A simulated guest of this seed (body, outfit, stance, backdrop, camera placement) in fitted clothes.
     Sim(u64),
+    /// A simulated guest of this seed wearing garments of the wardrobe (hanging geometry the body cannot explain).
+    SimWearing(u64, Wardrobe),
     /// A glTF or GLB file: metres, Y up, facing +Z. A skinned mesh with Mixamo-named arms is put into the booth's
     /// A-pose (upper arms and forearms 45 degrees below horizontal); other meshes are taken as they are.
     File(PathBuf),
 }
 
 impl SubjectSpec {
+    /// The garment kind the dev table groups by ("file" for file subjects).
+    pub fn garment_kind(&self) -> &'static str {
+        match self {
+            SubjectSpec::Sim(_) => Wardrobe::Fitted.name(),
+            SubjectSpec::SimWearing(_, w) => w.name(),
+            SubjectSpec::File(_) => "file",
+        }
+    }
+
     pub fn name(&self) -> String {
         match self {
             SubjectSpec::Sim(seed) => format!("sim-{seed}"),
+            SubjectSpec::SimWearing(seed, w) => format!("sim-{seed}-{}", w.name()),
             SubjectSpec::File(path) => {
                 path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "file".into())
             }
@@ -28,8 +41,20 @@ impl SubjectSpec {
 /// The seeded sets: `ci` (2 guests, run by the tests) and `dev` (10 guests).
 pub fn subject_set(name: &str) -> Option<Vec<SubjectSpec>> {
     match name {
-        "ci" => Some((101..=102).map(SubjectSpec::Sim).collect()),
-        "dev" => Some((201..=210).map(SubjectSpec::Sim).collect()),
+        // Small: one fitted guest and one in a skirt that the body cannot explain.
+        "ci" => Some(vec![SubjectSpec::Sim(101), SubjectSpec::SimWearing(102, Wardrobe::Skirt)]),
+        // Every garment kind, the fitted ones twice; seeds as before (the body, stance and colours of a seed do
+        // not depend on what it wears).
+        "dev" => {
+            use Wardrobe::*;
+            let kinds = [Fitted, Skirt, Dress, Coat, LooseTrousers, Hair, Fitted, Skirt, Coat, Dress];
+            Some(
+                (201..=210)
+                    .zip(kinds)
+                    .map(|(seed, w)| if w == Fitted { SubjectSpec::Sim(seed) } else { SubjectSpec::SimWearing(seed, w) })
+                    .collect(),
+            )
+        }
         _ => None,
     }
 }
