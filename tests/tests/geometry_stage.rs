@@ -1,0 +1,201 @@
+//! TeCH's geometry stage end to end on simulated guests (the `ci` profile): a skirt the naked body cannot explain
+//! is recovered, the surface is one closed 2-manifold, the rigged avatar keeps its edges through every clip frame,
+//! the GLB validates, and bad input gives a clear error or the body-prior fallback, never a torn mesh.
+
+use lifelike_core::body::BodyModel;
+use lifelike_core::body_prior::BodyPriorInput;
+use lifelike_core::dmtet::Topology;
+use lifelike_core::eval::{MIN_SAMPLES, Surface, surface_distances};
+use lifelike_core::frame::FrameSource;
+use lifelike_core::geometry::{GeometryInput, GeometryProfile, Signals, reconstruct_geometry};
+use lifelike_core::matte::PersonMask;
+use lifelike_core::person::PersonModels;
+use lifelike_core::pipeline::{AvatarKind, Reconstruction, StageOptions, reconstruct};
+use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
+use lifelike_tests::validate_glb;
+use std::sync::OnceLock;
+
+fn body() -> &'static BodyModel {
+    static MODEL: OnceLock<BodyModel> = OnceLock::new();
+    MODEL.get_or_init(|| BodyModel::load_default().expect("shipped body asset loads"))
+}
+
+fn models() -> &'static PersonModels {
+    static MODELS: OnceLock<PersonModels> = OnceLock::new();
+    MODELS.get_or_init(|| PersonModels::load_default().expect("person models load (run `cargo xtask setup`)"))
+}
+
+fn booth(seed: u64, wardrobe: Wardrobe) -> SimulatedBooth {
+    let mut config = BoothConfig::new(seed, CameraModel::Webcam720p);
+    config.resolution = Some((640, 360));
+    config.texture_size = 256;
+    config.wardrobe = Some(wardrobe);
+    SimulatedBooth::new(body(), config)
+}
+
+fn run(booth: &mut SimulatedBooth, geometry: Option<GeometryProfile>) -> Reconstruction {
+    let plate = booth.clean_plate().unwrap();
+    let frame = booth.grab().unwrap();
+    let camera = frame.intrinsics.camera(booth.camera().world_to_camera);
+    let input = BodyPriorInput {
+        photo: &frame.rgb,
+        clean_plate: Some(&plate.rgb),
+        depth: frame.depth.as_ref(),
+        camera,
+        texture_size: 256,
+    };
+    reconstruct(models(), body(), &input, &StageOptions { geometry, signals: Signals::default() }).unwrap()
+}
+
+fn chamfer_cm(gt: &lifelike_core::mesh::SkinnedMesh, positions: &[glam::Vec3], triangles: &[[u32; 3]]) -> f32 {
+    let g = Surface::new("truth", &gt.positions, &gt.triangles).unwrap();
+    let p = Surface::new("prediction", positions, triangles).unwrap();
+    100.0 * surface_distances(&g, &p, MIN_SAMPLES, 1).unwrap().chamfer
+}
+
+#[test]
+fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged_without_tearing() {
+    let mut booth = booth(102, Wardrobe::Skirt);
+    let run = run(&mut booth, GeometryProfile::named("ci"));
+    assert_eq!(run.kind, AvatarKind::Clothed, "{}", run.kind);
+    let clothed = run.clothed.as_ref().unwrap();
+    let report = &clothed.report;
+    println!(
+        "ci skirt: {} + {} steps, {} triangles, L_sil {:.5} -> {:.5}, IoU {:.3} -> {:.3}, {:?}",
+        report.steps_coarse,
+        report.steps_fine,
+        report.triangles,
+        report.start.l_sil,
+        report.end.l_sil,
+        report.start.mask_iou,
+        report.end.mask_iou,
+        report.timings
+    );
+    // The optimisation did its job in the input view: the silhouette loss fell and the outline matches.
+    assert!(report.end.l_sil < 0.5 * report.start.l_sil, "L_sil {} -> {}", report.start.l_sil, report.end.l_sil);
+    assert!(report.end.mask_iou >= 0.95, "input-view IoU {}", report.end.mask_iou);
+
+    // One closed, 2-manifold surface of bounded size.
+    assert!(Topology::of(&clothed.triangles).is_closed_manifold());
+    assert!((5_000..=60_000).contains(&clothed.triangles.len()), "{} triangles", clothed.triangles.len());
+
+    // Closer to the truth than the naked fitted body it started from. The ci grid (4.2 cm cubes, 90 steps) and
+    // the single front view bound what it reaches: measured 3.85 cm against the naked body's 4.62 cm on this
+    // guest; the limit is that with a 10% margin. (The skirt's depth and the gap between the legs are what it
+    // misses: the prior thickens each leg, see the closing note.)
+    let truth = booth.ground_truth();
+    let ours = chamfer_cm(truth.mesh, &clothed.positions, &clothed.triangles);
+    let fitted = &run.prior.fit.posed_vertices[..body().body_vertex_count];
+    let naked = chamfer_cm(truth.mesh, fitted, &body().triangles);
+    println!("Chamfer: geometry stage {ours:.2} cm, fitted body {naked:.2} cm");
+    assert!(ours < naked, "the clothed surface ({ours:.2} cm) must beat the naked body ({naked:.2} cm)");
+    assert!(ours <= 4.25, "Chamfer {ours:.2} cm");
+
+    // Every frame of every clip keeps every edge within 2x and 1/2 of its rest length: the transferred weights
+    // are smooth, so nothing tears between the legs or at the armpits.
+    let avatar = &run.avatar;
+    let rest = &avatar.mesh.positions;
+    let edges = lifelike_core::topology::EdgeTable::of(&avatar.mesh.triangles).edges;
+    let mut worst: f32 = 1.0;
+    for clip in &avatar.clips {
+        for pose in &clip.poses {
+            let posed = avatar.posed_mesh(body(), pose);
+            for &[a, b] in &edges {
+                let r = rest[a as usize].distance(rest[b as usize]).max(1e-5);
+                let l = posed.positions[a as usize].distance(posed.positions[b as usize]);
+                worst = worst.max(l / r).max(r / l.max(1e-9));
+            }
+        }
+    }
+    println!("worst edge stretch over all clip frames: {worst:.2}x");
+    assert!(worst <= 2.0, "an edge stretched {worst:.2}x");
+
+    // The GLB a guest takes home validates.
+    let path = std::env::temp_dir().join(format!("lifelike-geometry-{}.glb", std::process::id()));
+    std::fs::write(&path, avatar.to_glb("clothed").unwrap()).unwrap();
+    let v = validate_glb(&path).unwrap();
+    assert!(v.errors == 0 && v.warnings == 0, "{v}");
+}
+
+#[test]
+fn bad_input_gives_a_clear_error_or_the_body_prior_never_a_torn_mesh() {
+    let mut b = booth(101, Wardrobe::Fitted);
+    let prior_run = run(&mut b, None);
+    assert!(matches!(prior_run.kind, AvatarKind::BodyPrior { .. }));
+    let fit = &prior_run.prior.fit;
+    let camera = b.camera().clone();
+    let profile = GeometryProfile::ci();
+
+    // A degenerate mask (a single row): refused before any work.
+    let mut mask = PersonMask { width: camera.width, height: camera.height, inside: vec![false; prior_run.prior.mask.inside.len()] };
+    for x in 100..200 {
+        mask.inside[(180 * camera.width + x) as usize] = true;
+    }
+    let input = GeometryInput {
+        body: body(),
+        fit,
+        camera,
+        mask: &mask,
+        depth: None,
+        normal_cue: None,
+        signals: Signals::default(),
+    };
+    let err = reconstruct_geometry(&input, &profile).unwrap_err().to_string();
+    assert!(err.contains("mask is empty or degenerate"), "{err}");
+
+    // A fit that failed (non-finite vertices): refused.
+    let mut broken = clone_fit(fit);
+    broken.posed_vertices[5].x = f32::NAN;
+    let input = GeometryInput { fit: &broken, mask: &prior_run.prior.mask, ..input };
+    let err = reconstruct_geometry(&input, &profile).unwrap_err().to_string();
+    assert!(err.contains("no finite posed body"), "{err}");
+
+    // A guest partly outside the frame (the camera turned away so the mask touches the border): the stage runs
+    // or falls back; whatever it writes is closed and validates.
+    let mut cut = booth(103, Wardrobe::Fitted);
+    let run = match run_with_mask_cut(&mut cut) {
+        Ok(run) => run,
+        Err(e) => {
+            // Refusing is fine too, as long as it says why.
+            assert!(!e.is_empty());
+            println!("guest cut by the frame: refused ({e})");
+            return;
+        }
+    };
+    if let Some(g) = &run.clothed {
+        assert!(Topology::of(&g.triangles).is_closed_manifold());
+    }
+    let path = std::env::temp_dir().join(format!("lifelike-geometry-cut-{}.glb", std::process::id()));
+    std::fs::write(&path, run.avatar.to_glb("cut").unwrap()).unwrap();
+    let v = validate_glb(&path).unwrap();
+    assert!(v.errors == 0 && v.warnings == 0, "{v}");
+    println!("guest cut by the frame: {}", run.kind);
+}
+
+fn clone_fit(f: &lifelike_core::fit::FitResult) -> lifelike_core::fit::FitResult {
+    lifelike_core::fit::FitResult {
+        params: f.params.clone(),
+        pose: f.pose.clone(),
+        bind_vertices: f.bind_vertices.clone(),
+        skeleton: f.skeleton.clone(),
+        posed_vertices: f.posed_vertices.clone(),
+        initial_cost: f.initial_cost,
+        final_cost: f.final_cost,
+        iterations: f.iterations,
+    }
+}
+
+/// The guest's photo with the bottom quarter cropped off, so the legs leave the frame.
+fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, String> {
+    let plate = booth.clean_plate().unwrap();
+    let frame = booth.grab().unwrap();
+    let mut camera = frame.intrinsics.camera(booth.camera().world_to_camera);
+    let (w, h) = frame.rgb.dimensions();
+    let cut = h / 4;
+    let crop = |img: &image::RgbImage| image::imageops::crop_imm(img, 0, 0, w, h - cut).to_image();
+    let (photo, plate_rgb) = (crop(&frame.rgb), crop(&plate.rgb));
+    camera.height = h - cut;
+    let input = BodyPriorInput { photo: &photo, clean_plate: Some(&plate_rgb), depth: None, camera, texture_size: 256 };
+    reconstruct(models(), body(), &input, &StageOptions { geometry: GeometryProfile::named("ci"), signals: Signals::default() })
+        .map_err(|e| e.to_string())
+}
