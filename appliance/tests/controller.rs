@@ -1,6 +1,6 @@
 //! The booth's side of the controller against the simulated controller (the firmware's logic on the host):
 //! commands from presses, the ring following the booth, unplug/replug, a missing controller, protocol versions,
-//! and a bounded fuzz of the report parser (2 000 proptest cases of 0 to 24 reports each, about 24 000 reports in all).
+//! and a bounded fuzz of the report parser (2 000 proptest cases of 0 to 24 reports each, about 24 000 reports).
 
 use lifelike_appliance::controller::hid::HidapiTransport;
 use lifelike_appliance::controller::sim::{LEDS, SimulatedController};
