@@ -115,10 +115,19 @@ impl Body<'_> {
         (0..self.vertices.len()).filter(|&v| keep(v, self.part[v], self.vertices[v])).collect()
     }
 
-    fn dense_weights(&self, v: usize) -> Vec<f32> {
+    /// The vertex's skin weights over all bones; without `arms`, arm bones' shares are dropped (a garment off the
+    /// torso next to the armpit must not lift with the arm), falling back to the upper spine.
+    fn dense_weights(&self, v: usize, arms: bool) -> Vec<f32> {
         let mut w = vec![0.0; self.model.bones.len()];
         for k in 0..4 {
-            w[self.model.skin_joints[v][k] as usize] += self.model.skin_weights[v][k];
+            let bone = self.model.skin_joints[v][k] as usize;
+            let name = &self.model.bones[bone].name;
+            if arms || !(is_arm(name) || name.contains("Shoulder")) {
+                w[bone] += self.model.skin_weights[v][k];
+            }
+        }
+        if w.iter().sum::<f32>() < 1e-6 {
+            w[self.model.bone_index("Spine2").unwrap_or(0)] = 1.0;
         }
         w
     }
@@ -317,7 +326,8 @@ impl Rings {
             Vec::new()
         };
         // Skin weights on the grid, smoothed, then shared by the inner and outer layers.
-        let mut grid: Vec<Vec<f32>> = (0..rows * cols).map(|i| body.dense_weights(source[i] as usize)).collect();
+        let arms = name.contains("sleeve");
+        let mut grid: Vec<Vec<f32>> = (0..rows * cols).map(|i| body.dense_weights(source[i] as usize, arms)).collect();
         for _ in 0..smooth {
             grid = (0..rows * cols)
                 .map(|i| {
@@ -415,7 +425,8 @@ fn body_patch(name: &'static str, body: &Body, keep: &[bool], ease: f32, thickne
         triangles.push([a, b, b + n]);
         triangles.push([a, b + n, a + n]);
     }
-    let (j, w): (Vec<_>, Vec<_>) = source.iter().map(|&v| top_four(&body.dense_weights(v as usize))).unzip();
+    let (j, w): (Vec<_>, Vec<_>) =
+        source.iter().map(|&v| top_four(&body.dense_weights(v as usize, name == "coat-shoulders"))).unzip();
     let source_vertex = [source.clone(), source].concat();
     Garment {
         name,
@@ -482,13 +493,17 @@ fn hip_axis_origin(body: &Body, y: f32) -> Vec3 {
 /// A knee-length skirt from the waist, hanging straight down from the widest part of the hips and flaring to
 /// the hem; with `top`, continued upwards as a fitted strapless bodice to below the arms (a dress).
 fn skirt(body: &Body, cut: &Cut, top: bool) -> Garment {
+    let knee = 0.5 * (body.keypoints[13].y + body.keypoints[14].y);
+    hip_tube(body, cut, top, knee - 0.02, cut.flare, if top { "dress" } else { "skirt" })
+}
+
+/// A tube hanging from the waist (or from below the arms with `top`) to `hem`, flaring by `flare`.
+fn hip_tube(body: &Body, cut: &Cut, top: bool, hem: f32, flare: f32, name: &'static str) -> Garment {
     let kp = &body.keypoints;
     let waist = waist_y(body);
-    let knee = 0.5 * (kp[13].y + kp[14].y);
-    let hem = knee - 0.02;
     let hip_line = 0.5 * (kp[11].y + kp[12].y) - 0.06;
     let shoulder = 0.5 * (kp[5].y + kp[6].y);
-    let start = if top { shoulder - 0.13 } else { waist };
+    let start = if top { shoulder - 0.17 } else { waist };
     let length = start - hem;
     let rows = (length / 0.02).ceil() as usize + 1;
     let rings = Rings {
@@ -517,7 +532,7 @@ fn skirt(body: &Body, cut: &Cut, top: bool) -> Garment {
     }
     for r in 0..rows {
         let y = start - rings.s(r);
-        let flare = cut.flare * ((hip_line - y) / (hip_line - hem)).clamp(0.0, 1.0).powf(1.3);
+        let flare = flare * ((hip_line - y) / (hip_line - hem)).clamp(0.0, 1.0).powf(1.3);
         for c in 0..COLS {
             radii[r][c].0 += cut.ease + flare;
         }
@@ -527,7 +542,7 @@ fn skirt(body: &Body, cut: &Cut, top: bool) -> Garment {
     let hips = body.model.bone_index("Hips").unwrap_or(0);
     let share =
         (0..rows).map(|r| 1.0 - 0.6 * ((waist - (start - rings.s(r))) / (waist - hem)).clamp(0.0, 1.0)).collect();
-    rings.shell(if top { "dress" } else { "skirt" }, body, &radii, cut.thickness, 12, Some((hips, share)))
+    rings.shell(name, body, &radii, cut.thickness, 12, Some((hips, share)))
 }
 
 /// Blurs each ring's radii (never below the fitted value, so the body stays inside).
@@ -552,8 +567,13 @@ fn trousers(body: &Body, cut: &Cut) -> Vec<Garment> {
     let kp = &body.keypoints;
     let waist = waist_y(body);
     let mut legs = Vec::new();
+    // Above the crotch each leg's tube wraps its half of the pelvis and reaches a little past the midline, so
+    // the two tubes overlap there instead of leaving a slit.
+    let crotch = 0.5 * (kp[11].y + kp[12].y) - 0.09;
+    // The seat: one tube round the pelvis from the waist to just below the crotch, under which the legs start.
+    legs.push(hip_tube(body, cut, false, crotch - 0.05, 0.0, "trouser-seat"));
     for (side, sign, hip, ankle) in [("Left", 1.0f32, kp[11], kp[15]), ("Right", -1.0, kp[12], kp[16])] {
-        let top = Vec3::new(hip.x, waist, hip.z);
+        let top = Vec3::new(hip.x, crotch - 0.02, hip.z);
         let bottom = Vec3::new(ankle.x, ankle.y + 0.045, ankle.z);
         let axis = (bottom - top).normalize();
         let length = (bottom - top).length();
@@ -569,28 +589,25 @@ fn trousers(body: &Body, cut: &Cut) -> Vec<Garment> {
                 && (!is_leg(part) || part.starts_with(side))
         });
         let mut radii = rings.fit(body, &candidates, 0.02);
-        let loose = 2.5 * cut.ease;
+        let fitted = radii.clone();
+        let loose = cut.ease + 0.015;
         for r in 1..rows {
             for c in 0..COLS {
-                let hang = radii[r - 1][c].0 - 0.004 - loose * (r == 1) as u32 as f32;
+                let hang = radii[r - 1][c].0 - 0.010 - loose * (r == 1) as u32 as f32;
                 let fitted = radii[r][c].0 + loose;
                 radii[r][c] = if hang > fitted { (hang, radii[r - 1][c].1) } else { (fitted, radii[r][c].1) };
             }
         }
         radii[0].iter_mut().for_each(|x| x.0 += cut.ease);
         // Keep each leg on its own side of the body's midline so the legs hang apart below the crotch.
-        let crotch = 0.5 * (kp[11].y + kp[12].y) - 0.09;
         for r in 0..rows {
             let centre = top + rings.s(r) * axis;
-            if centre.y > crotch {
-                continue;
-            }
             for c in 0..COLS {
                 let dir = rings.radial(c);
                 if sign * dir.x < -1e-3 {
                     let limit = (sign * centre.x - 0.012) / (-sign * dir.x);
-                    let fitted_leg = radii[r][c].0.min(limit);
-                    radii[r][c].0 = fitted_leg.max(0.0);
+                    // Never closer to the leg than the fitted ease.
+                    radii[r][c].0 = radii[r][c].0.min(limit).max(fitted[r][c].0 + cut.ease);
                 }
             }
         }
@@ -612,7 +629,7 @@ fn trousers(body: &Body, cut: &Cut) -> Vec<Garment> {
 fn coat(body: &Body, cut: &Cut, opening: f32) -> Vec<Garment> {
     let kp = &body.keypoints;
     let shoulder = 0.5 * (kp[5].y + kp[6].y);
-    let top = shoulder - 0.11;
+    let top = shoulder - 0.17;
     let hip = 0.5 * (kp[11].y + kp[12].y);
     let knee = 0.5 * (kp[13].y + kp[14].y);
     let hem = 0.5 * (hip + knee);
@@ -647,7 +664,10 @@ fn coat(body: &Body, cut: &Cut, opening: f32) -> Vec<Garment> {
     }
     smooth_columns(&mut radii, false, 2);
     let thickness = cut.thickness + 0.004;
-    let mut parts = vec![rings.shell("coat-body", body, &radii, thickness, 8, None)];
+    let mut coat_body = rings.shell("coat-body", body, &radii, thickness, 8, None);
+    // One cloth: below the waist the coat keeps the UVs of the torso above, not the trousers'.
+    carry_uv_down(&mut coat_body, body, rows, cols, |part| !part.starts_with("Spine"));
+    let mut parts = vec![coat_body];
 
     // Shoulders and upper back: what lies above the body sheet's top, off the arms and neck, outside the
     // front opening.
@@ -663,6 +683,8 @@ fn coat(body: &Body, cut: &Cut, opening: f32) -> Vec<Garment> {
                     || (part.ends_with("Arm") && !part.contains("Fore")))
                 && !(angle < opening && q.z > 0.0)
                 && p.y < shoulder + 0.06
+                // Not the armpit's underside, which LBS folds into the torso when the arm comes down.
+                && body.normals[v].y > -0.2
         })
         .collect();
     parts.push(body_patch("coat-shoulders", body, &keep, cut.ease, thickness));
@@ -677,12 +699,15 @@ fn coat(body: &Body, cut: &Cut, opening: f32) -> Vec<Garment> {
         let rows = (length / 0.02).ceil() as usize + 1;
         let e1 = (Vec3::Z - Vec3::Z.dot(axis) * axis).normalize();
         let rings = Rings { origin: from, axis, e1, length, rows, cols: 24, theta0: 0.0, span: TAU };
-        let candidates =
-            body.select(|_, part, _| (part.ends_with("Arm") || part.contains("Shoulder")) && part.starts_with(side));
+        // The arm itself, not the armpit's torso side that its weights also reach.
+        let candidates = body.select(|_, part, p| {
+            let q = p - from;
+            part.ends_with("Arm") && part.starts_with(side) && (q - q.dot(axis) * axis).length() < 0.07
+        });
         let mut radii = rings.fit(body, &candidates, 0.02);
         for r in 1..rows {
             for c in 0..24 {
-                let hang = radii[r - 1][c].0 - 0.003;
+                let hang = radii[r - 1][c].0 - 0.006;
                 if hang > radii[r][c].0 {
                     radii[r][c].0 = hang;
                 }
@@ -690,14 +715,17 @@ fn coat(body: &Body, cut: &Cut, opening: f32) -> Vec<Garment> {
         }
         radii.iter_mut().flatten().for_each(|x| x.0 += cut.ease);
         smooth_columns(&mut radii, true, 1);
-        parts.push(rings.shell(
+        let mut sleeve = rings.shell(
             if sign > 0.0 { "coat-sleeve-left" } else { "coat-sleeve-right" },
             body,
             &radii,
             thickness,
             1,
             None,
-        ));
+        );
+        // Cloth all the way down: a bare forearm's UV would paint the sleeve skin.
+        carry_uv_down(&mut sleeve, body, rows, 24, |part| part.contains("ForeArm"));
+        parts.push(sleeve);
     }
     parts
 }
@@ -753,6 +781,22 @@ fn hair(body: &Body, thickness: f32) -> Vec<Garment> {
     smooth_columns(&mut radii, false, 2);
     parts.push(rings.shell("hair-long", body, &radii, thickness, 0, None));
     parts
+}
+
+/// Gives every grid vertex (both layers of a [`Rings::shell`]) whose UV source is in a part that `replace`
+/// picks the UV source of the vertex above it, so a garment's colour does not change where the skin below does.
+/// Skin weights stay those of the fitted source.
+fn carry_uv_down(garment: &mut Garment, body: &Body, rows: usize, cols: usize, replace: impl Fn(&str) -> bool) {
+    for layer in 0..2 {
+        for r in 1..rows {
+            for c in 0..cols {
+                let i = layer * rows * cols + r * cols + c;
+                if replace(body.part[garment.source_vertex[i] as usize]) {
+                    garment.source_vertex[i] = garment.source_vertex[i - cols];
+                }
+            }
+        }
+    }
 }
 
 /// Poses every garment with the body's skinning matrices.
