@@ -5,6 +5,7 @@
 pub mod controller;
 pub mod demo;
 pub mod eval;
+pub mod kiosk;
 pub mod reconstruct;
 pub mod session;
 pub mod storage;

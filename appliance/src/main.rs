@@ -11,7 +11,10 @@ const USAGE: &str = "usage:
                 [--geometry booth|paper|ci|off]
   lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED]... [--profile booth|small] [--camera webcam|oak]
-                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness]";
+                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness]
+  lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
+  lifelike status [--config FILE | --socket PATH]
+  lifelike config --defaults | --check FILE";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -31,6 +34,7 @@ fn main() -> ExitCode {
             .and_then(|(photo, out, size, geometry)| {
                 lifelike_appliance::reconstruct::run(&photo, &out, size, geometry.as_ref())
             }),
+        Some(cmd @ ("kiosk" | "status" | "config")) => lifelike_appliance::kiosk::cli::main(cmd, &args[1..], USAGE),
         _ => {
             eprintln!("{USAGE}");
             return ExitCode::from(2);

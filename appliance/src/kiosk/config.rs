@@ -1,0 +1,344 @@
+//! The kiosk's configuration: one TOML file. [`DEFAULTS`] is the documented default file (`lifelike config
+//! --defaults` prints it); a file overrides any of its keys. Every value is checked, and a bad one is reported with
+//! the file, the line and the key.
+
+use super::machine::Timeouts;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use toml::{Table, Value};
+
+pub const DEFAULTS: &str = r#"# Lifelike kiosk configuration. Every key is optional; these are the defaults.
+
+[camera]
+# Where frames come from: "sim" (the simulated booth). V4L2 and DepthAI plug in here when they land.
+source = "sim"
+# The simulated camera: "webcam" (1280x720) or "oak" (1920x1080 with depth).
+model = "webcam"
+# Frame size [width, height]; [0, 0] means the camera's own (the "small" profile picks quarter-size frames).
+resolution = [0, 0]
+# Seed of the first simulated guest; each visit takes the next one.
+seed = 1
+
+[reconstruction]
+# "booth" (the camera's full resolution, 1024^2 texture) or "small" (quarter-size frames, 256^2 texture).
+profile = "booth"
+# Avatar texture size in pixels (16-8192); 0 means the profile's.
+texture_size = 0
+
+[timeouts]
+# Seconds each state waits before it gives up: a guest who stops answering has walked away.
+consent = 60.0
+live_preview = 120.0
+# The countdown: this many steps of countdown_step seconds.
+countdown_seconds = 3
+countdown_step = 1.0
+capture = 15.0
+processing = 300.0
+preview = 120.0
+export = 60.0
+done = 20.0
+error = 60.0
+# How often attract purges expired spool folders and a lost camera is probed.
+housekeeping = 5.0
+
+[spool]
+# Photos and intermediate files of visits in progress. Nothing in it leaves the box.
+path = "/var/lib/lifelike/spool"
+# Seconds a finished visit's files stay (0: purged at once after export, delete or timeout).
+retention = 0.0
+
+[journal]
+path = "/var/lib/lifelike/journal.sqlite"
+
+[usb]
+# A folder that stands in for the stick (tests, demos). Empty: find a mounted removable stick.
+folder = ""
+# Unmount a real stick after the export so the guest can pull it.
+unmount = true
+
+[api]
+# The local API's Unix socket; only the owner and `group` may connect (mode 0660).
+socket = "/run/lifelike/kiosk.sock"
+# The booth's group (the UI runs in it). Empty: the daemon's own group.
+group = ""
+"#;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraSource {
+    Sim,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Profile {
+    Booth,
+    Small,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    pub camera: CameraSource,
+    pub oak: bool,
+    pub resolution: Option<(u32, u32)>,
+    pub seed: u64,
+    pub profile: Profile,
+    pub texture_size: u32,
+    pub timeouts: Timeouts,
+    pub countdown_seconds: u32,
+    pub spool: PathBuf,
+    pub retention: Duration,
+    pub journal: PathBuf,
+    pub usb_folder: Option<PathBuf>,
+    pub unmount: bool,
+    pub socket: PathBuf,
+    pub group: Option<String>,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::parse(DEFAULTS, Path::new("<defaults>")).expect("the default configuration is valid")
+    }
+}
+
+/// The line (1-based) where `section.key` is set, for messages; 0 when it cannot be found.
+fn line_of(source: &str, section: &str, key: &str) -> usize {
+    let mut current = String::new();
+    for (n, line) in source.lines().enumerate() {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix('[') {
+            current = rest.trim_end_matches(']').trim().to_string();
+        } else if current == section
+            && t.strip_prefix(key).is_some_and(|r| r.trim_start().starts_with('=') || r.is_empty())
+        {
+            return n + 1;
+        }
+    }
+    0
+}
+
+struct Reader<'a> {
+    source: &'a str,
+    file: &'a Path,
+    table: Table,
+    defaults: Table,
+}
+
+impl Reader<'_> {
+    fn err(&self, section: &str, key: &str, message: &str) -> String {
+        format!("{}:{}: `{section}.{key}`: {message}", self.file.display(), line_of(self.source, section, key))
+    }
+
+    fn value(&self, section: &str, key: &str) -> (Value, bool) {
+        let given = self.table.get(section).and_then(|s| s.get(key));
+        match given {
+            Some(v) => (v.clone(), true),
+            None => (self.defaults[section][key].clone(), false),
+        }
+    }
+
+    fn string(&self, section: &str, key: &str) -> Result<String, String> {
+        match self.value(section, key).0 {
+            Value::String(s) => Ok(s),
+            other => Err(self.err(section, key, &format!("expected a string, found {}", other.type_str()))),
+        }
+    }
+
+    fn boolean(&self, section: &str, key: &str) -> Result<bool, String> {
+        match self.value(section, key).0 {
+            Value::Boolean(b) => Ok(b),
+            other => Err(self.err(section, key, &format!("expected true or false, found {}", other.type_str()))),
+        }
+    }
+
+    fn integer(&self, section: &str, key: &str, min: i64, max: i64) -> Result<i64, String> {
+        match self.value(section, key).0 {
+            Value::Integer(i) if (min..=max).contains(&i) => Ok(i),
+            Value::Integer(i) => Err(self.err(section, key, &format!("{i} is outside {min}..={max}"))),
+            other => Err(self.err(section, key, &format!("expected an integer, found {}", other.type_str()))),
+        }
+    }
+
+    fn seconds(&self, section: &str, key: &str, min: f64, max: f64) -> Result<Duration, String> {
+        let s = match self.value(section, key).0 {
+            Value::Float(f) => f,
+            Value::Integer(i) => i as f64,
+            other => return Err(self.err(section, key, &format!("expected seconds, found {}", other.type_str()))),
+        };
+        if !(min..=max).contains(&s) {
+            return Err(self.err(section, key, &format!("{s} s is outside {min}..={max} s")));
+        }
+        Ok(Duration::from_secs_f64(s))
+    }
+
+    fn path(&self, section: &str, key: &str, may_be_empty: bool) -> Result<Option<PathBuf>, String> {
+        let s = self.string(section, key)?;
+        if s.is_empty() {
+            return if may_be_empty { Ok(None) } else { Err(self.err(section, key, "must not be empty")) };
+        }
+        let p = PathBuf::from(s);
+        // Relative paths would depend on where systemd happens to start us.
+        if p.is_relative() && self.value(section, key).1 && !self.file.as_os_str().is_empty() {
+            let base = self.file.parent().unwrap_or(Path::new("."));
+            return Ok(Some(base.join(p)));
+        }
+        Ok(Some(p))
+    }
+}
+
+impl Config {
+    pub fn load(path: &Path) -> Result<Config, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        Config::parse(&text, path)
+    }
+
+    /// Reads a configuration file's text; `file` names it in messages and anchors relative paths.
+    pub fn parse(source: &str, file: &Path) -> Result<Config, String> {
+        let table: Table = source.parse().map_err(|e: toml::de::Error| format!("{}: {e}", file.display()))?;
+        let defaults: Table = DEFAULTS.parse().expect("the defaults are TOML");
+        // Unknown sections and keys are errors: a typo must not silently fall back to a default.
+        for (section, value) in &table {
+            let Some(known) = defaults.get(section).and_then(Value::as_table) else {
+                return Err(format!(
+                    "{}:{}: unknown section `[{section}]` (expected one of {})",
+                    file.display(),
+                    header_line(source, section),
+                    defaults.keys().cloned().collect::<Vec<_>>().join(", ")
+                ));
+            };
+            let Some(keys) = value.as_table() else {
+                return Err(format!("{}: `{section}` must be a table", file.display()));
+            };
+            for key in keys.keys() {
+                if !known.contains_key(key) {
+                    return Err(format!(
+                        "{}:{}: unknown key `{section}.{key}` (expected one of {})",
+                        file.display(),
+                        line_of(source, section, key),
+                        known.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ));
+                }
+            }
+        }
+        let r = Reader { source, file, table, defaults };
+        let camera = match r.string("camera", "source")?.as_str() {
+            "sim" => CameraSource::Sim,
+            "v4l2" | "depthai" => {
+                return Err(r.err("camera", "source", "this camera backend is not built yet; use \"sim\""));
+            }
+            other => return Err(r.err("camera", "source", &format!("\"{other}\": expected \"sim\""))),
+        };
+        let oak = match r.string("camera", "model")?.as_str() {
+            "webcam" => false,
+            "oak" => true,
+            other => return Err(r.err("camera", "model", &format!("\"{other}\": expected \"webcam\" or \"oak\""))),
+        };
+        let resolution = match r.value("camera", "resolution").0 {
+            Value::Array(a) if a.len() == 2 => {
+                let wh: Vec<i64> = a.iter().filter_map(Value::as_integer).collect();
+                match wh.as_slice() {
+                    [0, 0] => None,
+                    [w, h] if (16..=8192).contains(w) && (16..=8192).contains(h) => Some((*w as u32, *h as u32)),
+                    _ => return Err(r.err("camera", "resolution", "expected [0, 0] or two sizes in 16..=8192")),
+                }
+            }
+            _ => return Err(r.err("camera", "resolution", "expected [width, height]")),
+        };
+        let seed = r.integer("camera", "seed", 0, i64::MAX)? as u64;
+        let profile = match r.string("reconstruction", "profile")?.as_str() {
+            "booth" => Profile::Booth,
+            "small" => Profile::Small,
+            other => {
+                return Err(r.err("reconstruction", "profile", &format!("\"{other}\": expected \"booth\" or \"small\"")));
+            }
+        };
+        let texture_size = match r.integer("reconstruction", "texture_size", 0, 8192)? {
+            0 => None,
+            t if t < 16 => return Err(r.err("reconstruction", "texture_size", "expected 0 or 16..=8192")),
+            t => Some(t as u32),
+        };
+        let t = |key| r.seconds("timeouts", key, 0.01, 86_400.0);
+        let timeouts = Timeouts {
+            consent: t("consent")?,
+            live_preview: t("live_preview")?,
+            countdown_step: t("countdown_step")?,
+            capture: t("capture")?,
+            processing: t("processing")?,
+            preview: t("preview")?,
+            export: t("export")?,
+            done: t("done")?,
+            error: t("error")?,
+            housekeeping: t("housekeeping")?,
+        };
+        let countdown_seconds = r.integer("timeouts", "countdown_seconds", 1, 60)? as u32;
+        let (default_resolution, default_texture) = match (profile, oak) {
+            (Profile::Booth, _) => (None, 1024),
+            (Profile::Small, false) => (Some((640, 360)), 256),
+            (Profile::Small, true) => (Some((960, 540)), 256),
+        };
+        let group = r.string("api", "group")?;
+        Ok(Config {
+            camera,
+            oak,
+            resolution: resolution.or(default_resolution),
+            seed,
+            profile,
+            texture_size: texture_size.unwrap_or(default_texture),
+            timeouts,
+            countdown_seconds,
+            spool: r.path("spool", "path", false)?.expect("not empty"),
+            retention: r.seconds("spool", "retention", 0.0, 30.0 * 86_400.0)?,
+            journal: r.path("journal", "path", false)?.expect("not empty"),
+            usb_folder: r.path("usb", "folder", true)?,
+            unmount: r.boolean("usb", "unmount")?,
+            socket: r.path("api", "socket", false)?.expect("not empty"),
+            group: (!group.is_empty()).then_some(group),
+        })
+    }
+
+    /// The profile's frame size and texture (what `profile = ...` in the file would give).
+    pub fn with_profile(mut self, profile: Profile) -> Config {
+        self.profile = profile;
+        (self.resolution, self.texture_size) = match (profile, self.oak) {
+            (Profile::Booth, _) => (None, 1024),
+            (Profile::Small, false) => (Some((640, 360)), 256),
+            (Profile::Small, true) => (Some((960, 540)), 256),
+        };
+        self
+    }
+
+    /// A configuration with every path under one folder (the automatic guest's sandbox, tests).
+    pub fn sandboxed(mut self, dir: &Path) -> Config {
+        self.spool = dir.join("spool");
+        self.journal = dir.join("journal.sqlite");
+        self.usb_folder = Some(dir.join("stick"));
+        self.socket = dir.join("kiosk.sock");
+        self
+    }
+}
+
+fn header_line(source: &str, section: &str) -> usize {
+    source.lines().position(|l| l.trim().trim_start_matches('[').trim_end_matches(']').trim() == section).map_or(0, |n| n + 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_parse_and_bad_values_name_key_and_line() {
+        let c = Config::default();
+        assert_eq!(c.timeouts.consent, Duration::from_secs(60));
+        assert_eq!((c.texture_size, c.resolution), (1024, None));
+        let small = Config::parse("[reconstruction]\nprofile = \"small\"\n", Path::new("k.toml")).unwrap();
+        assert_eq!((small.texture_size, small.resolution), (256, Some((640, 360))));
+        let e = Config::parse("[timeouts]\n\nconsent = -1\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:3: `timeouts.consent`"), "{e}");
+        let e = Config::parse("[usb]\nfolde = \"/x\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.contains("k.toml:2: unknown key `usb.folde`"), "{e}");
+        let e = Config::parse("[camera]\nmodel = 3\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.contains("k.toml:2: `camera.model`: expected a string, found integer"), "{e}");
+        let e = Config::parse("[camera\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml: "), "{e}");
+        let e = Config::parse("[cameras]\nx = 1\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.contains("k.toml:1: unknown section `[cameras]`"), "{e}");
+    }
+}

@@ -1,0 +1,208 @@
+//! The automatic guest (`lifelike kiosk --auto-guests N`): a client of the same API the UI uses. Each guest
+//! starts, consents, waits for the pose guide, captures, waits for the avatar, exports it and checks the file on
+//! the stick; the summary has per guest the outcome, the time spent in each state, RSS and open descriptors.
+
+use super::api::{Body, Command, Message, Request, State, parse_message};
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+pub struct Client {
+    stream: UnixStream,
+    reader: BufReader<UnixStream>,
+    next_id: u64,
+    /// Messages read while waiting for a reply, handed out by `next` in order.
+    pending: std::collections::VecDeque<Message>,
+}
+
+impl Client {
+    pub fn connect(socket: &Path) -> Result<Client, String> {
+        let stream = UnixStream::connect(socket).map_err(|e| format!("cannot connect to {}: {e}", socket.display()))?;
+        let reader = BufReader::new(stream.try_clone().map_err(|e| e.to_string())?);
+        Ok(Client { stream, reader, next_id: 1, pending: Default::default() })
+    }
+
+    pub fn send(&mut self, command: Command) -> Result<u64, String> {
+        let id = self.next_id;
+        self.next_id += 1;
+        self.stream.write_all(Request::new(id, command).to_line().as_bytes()).map_err(|e| format!("send: {e}"))?;
+        Ok(id)
+    }
+
+    /// The next message, or an error after `timeout`.
+    pub fn next(&mut self, timeout: Duration) -> Result<Message, String> {
+        if let Some(m) = self.pending.pop_front() {
+            return Ok(m);
+        }
+        self.read(timeout)
+    }
+
+    fn read(&mut self, timeout: Duration) -> Result<Message, String> {
+        self.stream.set_read_timeout(Some(timeout.max(Duration::from_millis(1)))).map_err(|e| e.to_string())?;
+        let mut line = String::new();
+        match self.reader.read_line(&mut line) {
+            Ok(0) => Err("the daemon closed the connection".into()),
+            Ok(_) => parse_message(line.trim_end()),
+            Err(e) => Err(format!("no message within {timeout:?}: {e}")),
+        }
+    }
+
+    /// Reads until a state message satisfies `want`; returns it and its session.
+    pub fn wait_state(&mut self, timeout: Duration, mut want: impl FnMut(&State) -> bool) -> Result<(Option<u64>, State), String> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(format!("no wanted state within {timeout:?}"));
+            }
+            if let Body::State { session, state, .. } = self.next(left)?.body {
+                if want(&state) {
+                    return Ok((session, state));
+                }
+            }
+        }
+    }
+
+    /// Sends a command and waits for its acceptance (state messages in between are skipped).
+    pub fn command(&mut self, command: Command, timeout: Duration) -> Result<Option<Body>, String> {
+        let id = self.send(command)?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let m = self.read(left)?;
+            match m.body {
+                Body::Accepted { id: i } if i == id => return Ok(None),
+                Body::Rejected { id: i, reason } if i == id => return Err(format!("rejected: {reason}")),
+                b @ Body::Status { id: i, .. } if i == id => return Ok(Some(b)),
+                _ => self.pending.push_back(m),
+            }
+        }
+    }
+}
+
+pub struct Summary {
+    pub json: serde_json::Value,
+    pub report: String,
+    pub failures: u64,
+}
+
+fn validate_glb(bytes: &[u8]) -> Result<(), String> {
+    let g = gltf::Gltf::from_slice(bytes).map_err(|e| e.to_string())?;
+    if g.meshes().count() == 0 || g.skins().count() == 0 || g.animations().count() == 0 {
+        return Err("the GLB lacks a mesh, a skin or animations".into());
+    }
+    Ok(())
+}
+
+/// Drives `guests` visits, then reports. The daemon must be listening on `socket`.
+/// With `take_home` each exported file is removed from the stick once checked (the guest took it home), so a
+/// long soak does not fill the stick.
+pub fn run(socket: &Path, guests: u64, stick: Option<&Path>, spool: &Path, take_home: bool) -> Result<Summary, String> {
+    let long = Duration::from_secs(600);
+    let mut c = Client::connect(socket)?;
+    let mut rows = Vec::new();
+    let mut rss_at = serde_json::Map::new();
+    let fds_start = super::open_fds();
+    let mut failures = 0;
+    for guest in 1..=guests {
+        c.wait_state(long, |s| *s == State::Attract)?;
+        let mut times = serde_json::Map::new();
+        let mut mark = Instant::now();
+        let mut lap = |name: &str, times: &mut serde_json::Map<String, serde_json::Value>| {
+            times.insert(name.into(), (mark.elapsed().as_secs_f64() * 1e3).round().into());
+            mark = Instant::now();
+        };
+        c.command(Command::Start, long)?;
+        let (session, _) = c.wait_state(long, |s| *s == State::Consent)?;
+        c.command(Command::Consent, long)?;
+        lap("consent", &mut times);
+        // Wait for a ready pose guide; after a few looks without one, capture anyway and say so.
+        let mut looks = 0;
+        let (_, s) = c.wait_state(long, |s| match s {
+            State::LivePreview { guide: Some(g) } if g.ready() => true,
+            State::LivePreview { .. } => {
+                looks += 1;
+                looks > 20
+            }
+            _ => true,
+        })?;
+        let pose_ready = matches!(s, State::LivePreview { guide: Some(g) } if g.ready());
+        lap("live_preview", &mut times);
+        let outcome = (|| -> Result<(String, u64), String> {
+            c.command(Command::Capture, long)?;
+            c.wait_state(long, |s| matches!(s, State::Capture))?;
+            lap("countdown", &mut times);
+            c.wait_state(long, |s| !matches!(s, State::Capture))?;
+            lap("capture", &mut times);
+            let (_, s) = c.wait_state(long, |s| !matches!(s, State::Processing { .. }))?;
+            lap("processing", &mut times);
+            let State::Preview { glb_bytes } = s else { return Err(format!("after processing: {}", s.name())) };
+            c.command(Command::Export, long)?;
+            let (_, s) = c.wait_state(long, |s| !matches!(s, State::Export))?;
+            lap("export", &mut times);
+            let State::Done { file, .. } = s else { return Err(format!("after export: {}", s.name())) };
+            c.command(Command::Dismiss, long)?;
+            Ok((file, glb_bytes))
+        })();
+        let row = match outcome {
+            Ok((file, glb_bytes)) => {
+                let bytes = stick.map(|d| std::fs::read(d.join(&file))).transpose().map_err(|e| format!("{file}: {e}"))?;
+                let validated = bytes.as_deref().map(validate_glb);
+                if !matches!(validated, Some(Ok(()))) {
+                    failures += 1;
+                }
+                if let Some(d) = stick.filter(|_| take_home) {
+                    let _ = std::fs::remove_file(d.join(&file));
+                }
+                serde_json::json!({
+                    "guest": guest, "session": session, "outcome": "exported", "file": file, "glb_bytes": glb_bytes,
+                    "glb_valid": matches!(validated, Some(Ok(()))),
+                    "glb_error": validated.and_then(|v| v.err()), "pose_ready": pose_ready,
+                    "ms": times, "rss_kb": super::rss_kb(), "open_fds": super::open_fds(),
+                })
+            }
+            Err(e) => {
+                failures += 1;
+                let _ = c.send(Command::Delete);
+                serde_json::json!({"guest": guest, "session": session, "outcome": "failed", "error": e, "ms": times,
+                    "rss_kb": super::rss_kb(), "open_fds": super::open_fds()})
+            }
+        };
+        if guest == 20 || guest == guests || guest == 1 {
+            rss_at.insert(guest.to_string(), super::rss_kb().into());
+        }
+        rows.push(row);
+    }
+    c.wait_state(long, |s| *s == State::Attract)?;
+    let status = match c.command(Command::Status, long)? {
+        Some(Body::Status { status, .. }) => status,
+        _ => return Err("no status reply".into()),
+    };
+    let spool_left: u64 = std::fs::read_dir(spool).map(|d| d.count() as u64).unwrap_or(0);
+    let fds_end = super::open_fds();
+    let rss = |k: u64| rss_at.get(&k.to_string()).and_then(|v| v.as_u64());
+    let mut report = format!(
+        "{guests} automatic guests: {} exported and validated, {failures} failed; exports counted {}\n",
+        guests - failures,
+        status.exports
+    );
+    for k in [1, 20, guests] {
+        if let Some(r) = rss(k) {
+            report += &format!("RSS at guest {k}: {:.1} MB\n", r as f64 / 1024.0);
+        }
+    }
+    if let (Some(a), Some(b)) = (rss(20), rss(guests)) {
+        report += &format!("RSS change from guest 20 to {guests}: {:+.1}%\n", 100.0 * (b as f64 - a as f64) / a as f64);
+    }
+    report += &format!(
+        "open fds: {fds_start} at the start, {fds_end} at the end; spool: {} folders, {} files, {} bytes left",
+        spool_left, status.spool_files, status.spool_bytes
+    );
+    let json = serde_json::json!({
+        "guests": rows, "failures": failures, "rss_kb_at": rss_at, "open_fds_start": fds_start,
+        "open_fds_end": fds_end, "spool_folders_left": spool_left, "spool_files_left": status.spool_files,
+        "spool_bytes_left": status.spool_bytes, "exports": status.exports,
+    });
+    Ok(Summary { json, report, failures })
+}

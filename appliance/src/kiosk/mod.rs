@@ -1,0 +1,806 @@
+//! The kiosk daemon (`lifelike kiosk`): a guest's whole visit as the state machine of [`machine`], journaled in
+//! SQLite ([`journal`]) before anyone is told, photos in a purged [`spool`], the avatar exported to a stick
+//! ([`export`]), configured by one TOML file ([`config`]), and driven through a local Unix-socket API ([`api`],
+//! [`server`]) by the UI or the automatic guest ([`guest`]).
+//!
+//! Threads: the main loop owns the state, the journal and the spool; one worker owns the camera and the
+//! reconstruction (it may block for seconds); the server has a reader and a writer per client.
+
+pub mod api;
+pub mod cli;
+pub mod config;
+pub mod export;
+pub mod guest;
+pub mod journal;
+pub mod machine;
+pub mod pipeline;
+pub mod server;
+pub mod spool;
+
+use crate::storage::write_atomically;
+use api::{Body, Command, ErrorCause, Message, OperatorStatus, State};
+use config::Config;
+use export::sha256_hex;
+use journal::{ExportState, FileRow, Journal};
+use machine::{Effect, Event, Outcome, in_session, timeout, transition};
+use pipeline::{Booth, Capture, Pipeline};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, SyncSender, TrySendError};
+use std::time::{Duration, Instant};
+
+/// Test hooks, off unless `LIFELIKE_KIOSK_FAULTS` names a folder: files there make the camera fail
+/// (`camera-off`), the reconstruction fail (`reconstruct-fail`) or the daemon wait at a point (`pause-POINT`,
+/// answered by `paused-POINT` until the pause file is removed). `LIFELIKE_KIOSK_KILL_AT=N` aborts the process at
+/// its N-th durable step (journal commit or file write), as `kill -9` would.
+#[derive(Default)]
+pub struct Faults {
+    dir: Option<PathBuf>,
+    kill_at: Option<u64>,
+    steps: AtomicU64,
+}
+
+impl Faults {
+    pub fn from_env() -> Faults {
+        Faults {
+            dir: std::env::var_os("LIFELIKE_KIOSK_FAULTS").map(PathBuf::from),
+            kill_at: std::env::var("LIFELIKE_KIOSK_KILL_AT").ok().and_then(|s| s.parse().ok()),
+            steps: AtomicU64::new(0),
+        }
+    }
+
+    fn flag(&self, name: &str) -> bool {
+        self.dir.as_ref().is_some_and(|d| d.join(name).exists())
+    }
+
+    pub fn pause(&self, point: &str) {
+        let Some(dir) = &self.dir else { return };
+        let gate = dir.join(format!("pause-{point}"));
+        if !gate.exists() {
+            return;
+        }
+        let answer = dir.join(format!("paused-{point}"));
+        let _ = std::fs::write(&answer, b"");
+        while gate.exists() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = std::fs::remove_file(answer);
+    }
+
+    /// A durable step is about to happen (or just happened); the kill-point tests die here.
+    pub fn step(&self) {
+        let n = self.steps.fetch_add(1, Ordering::SeqCst) + 1;
+        if self.kill_at == Some(n) {
+            std::process::abort();
+        }
+    }
+
+    pub fn steps(&self) -> u64 {
+        self.steps.load(Ordering::SeqCst)
+    }
+}
+
+/// Everything that reaches the main loop.
+pub enum Input {
+    Connected { client: u64, tx: SyncSender<Option<String>> },
+    Disconnected { client: u64 },
+    Command { client: u64, id: u64, command: Command },
+    /// A worker result for a session (dropped when that session is no longer the current one).
+    Worker { session: u64, result: WorkerResult },
+    Shutdown,
+}
+
+pub enum WorkerResult {
+    Event(Event),
+    Frame { width: u32, height: u32, jpeg: Vec<u8> },
+    Files(Vec<FileRow>),
+    Glb { sha256: String, bytes: u64, stage_ms: Vec<(String, f64)> },
+    StickFile { path: String, sha256: String, bytes: u64 },
+}
+
+enum Job {
+    NewGuest(u64),
+    Preview(u64),
+    StopPreview,
+    Capture { session: u64, dir: PathBuf },
+    Reconstruct { session: u64, dir: PathBuf },
+    Export { session: u64, glb: PathBuf, name: String, sha256: String },
+    ProbeCamera,
+}
+
+/// The file name of a session's avatar on the stick.
+pub fn export_name(session: u64) -> String {
+    format!("lifelike-avatar-{session:06}.glb")
+}
+
+pub const GLB_NAME: &str = "avatar.glb";
+
+pub type PartsFactory = Box<dyn FnOnce() -> Result<(Box<dyn Booth>, Box<dyn Pipeline>), String> + Send>;
+
+pub struct Kiosk {
+    config: Config,
+    journal: Journal,
+    spool: spool::Spool,
+    faults: Arc<Faults>,
+    state: State,
+    entered: Instant,
+    session: Option<u64>,
+    /// The visit that just ended, named in the `done` message.
+    closed: Option<u64>,
+    glb_bytes: u64,
+    jobs: Sender<Job>,
+    inputs: Receiver<Input>,
+    input_tx: Sender<Input>,
+    clients: Vec<(u64, SyncSender<Option<String>>)>,
+    started: Instant,
+    progress_bar: Option<indicatif::ProgressBar>,
+    stage_started: Instant,
+    /// Mean reconstruction time so far, for the ETA.
+    mean_processing_ms: f64,
+    processed: u64,
+}
+
+fn log(message: &str) {
+    eprintln!("lifelike kiosk: {message}");
+}
+
+impl Kiosk {
+    /// Opens the journal and spool, recovers from an earlier stop, and starts the worker.
+    pub fn new(config: Config, parts: PartsFactory, faults: Arc<Faults>) -> Result<Kiosk, String> {
+        let journal = Journal::open(&config.journal)?;
+        let spool = spool::Spool::open(&config.spool)?;
+        let (input_tx, inputs) = std::sync::mpsc::channel();
+        let (jobs, job_rx) = std::sync::mpsc::channel();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let worker_inputs = input_tx.clone();
+        let worker_faults = faults.clone();
+        let usb = (config.usb_folder.clone(), config.unmount);
+        std::thread::Builder::new()
+            .name("kiosk-worker".into())
+            .spawn(move || match parts() {
+                Ok((booth, pipeline)) => {
+                    let _ = ready_tx.send(Ok(()));
+                    worker(booth, pipeline, job_rx, worker_inputs, worker_faults, usb);
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                }
+            })
+            .map_err(|e| format!("cannot start the worker: {e}"))?;
+        ready_rx.recv().map_err(|_| "the worker stopped while starting".to_string())??;
+        let mut kiosk = Kiosk {
+            config,
+            journal,
+            spool,
+            faults,
+            state: State::Attract,
+            entered: Instant::now(),
+            session: None,
+            closed: None,
+            glb_bytes: 0,
+            jobs,
+            inputs,
+            input_tx,
+            clients: Vec::new(),
+            started: Instant::now(),
+            progress_bar: None,
+            stage_started: Instant::now(),
+            mean_processing_ms: 0.0,
+            processed: 0,
+        };
+        kiosk.recover()?;
+        Ok(kiosk)
+    }
+
+    pub fn sender(&self) -> Sender<Input> {
+        self.input_tx.clone()
+    }
+
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+
+    pub fn journal(&self) -> &Journal {
+        &self.journal
+    }
+
+    pub fn show_progress_bar(&mut self) {
+        let bar = indicatif::ProgressBar::new(1000);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} {msg:24} [{bar:30}] {percent:>3}%")
+                .expect("a valid template"),
+        );
+        self.progress_bar = Some(bar);
+    }
+
+    /// After a stop at any moment: every open session is finished or offered again, the stick holds no
+    /// temporaries, the spool holds nothing the journal does not know.
+    fn recover(&mut self) -> Result<(), String> {
+        let stick = export::find_stick(self.config.usb_folder.as_deref()).ok();
+        if let Some(s) = &stick {
+            let n = export::remove_partials(&s.folder);
+            if n > 0 {
+                log(&format!("removed {n} unfinished temporaries from the stick"));
+            }
+        }
+        let open = self.journal.open_sessions()?;
+        let mut resume = None;
+        for (k, s) in open.iter().enumerate() {
+            let started = match &s.export {
+                ExportState::Started { file, sha256 } | ExportState::Done { file, sha256 } => Some((file, sha256)),
+                ExportState::None => None,
+            };
+            // A completed write is kept and counted once, whether or not the daemon lived to journal it.
+            if let (Some((file, sha)), Some(stick)) = (started, &stick) {
+                let path = stick.folder.join(file);
+                if std::fs::read(&path).is_ok_and(|b| &sha256_hex(&b) == sha) {
+                    let _ = export::flush(&stick.folder);
+                    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                    self.faults.step();
+                    self.journal.export_done(s.id, &path.to_string_lossy(), sha, bytes)?;
+                    self.close(s.id, Outcome::Exported)?;
+                    continue;
+                }
+            }
+            let glb = self.spool.dir(s.id).join(GLB_NAME);
+            let spooled = s.glb_sha256.as_ref().is_some_and(|sha| std::fs::read(&glb).is_ok_and(|b| &sha256_hex(&b) == sha));
+            if spooled && k == open.len() - 1 {
+                resume = Some((s.id, s.glb_bytes.unwrap_or(0)));
+            } else {
+                self.close(s.id, Outcome::Interrupted)?;
+            }
+        }
+        let keep: Vec<u64> = resume.iter().map(|r| r.0).collect();
+        for s in self.spool.purge(&keep, self.config.retention) {
+            let _ = self.journal.files_removed(s, "spool");
+        }
+        if let Some((id, bytes)) = resume {
+            // The avatar is intact in the spool: offer it again (export, retake or delete; walk-away as usual).
+            self.session = Some(id);
+            self.glb_bytes = bytes;
+            let next = State::Preview { glb_bytes: bytes };
+            self.faults.step();
+            self.journal.transition(Some(id), "restart", "recovered", next.name())?;
+            self.state = next;
+            log(&format!("restarted: visit {id} is offered again"));
+        }
+        Ok(())
+    }
+
+    fn close(&mut self, session: u64, outcome: Outcome) -> Result<(), String> {
+        self.faults.step();
+        self.journal.close_session(session, outcome.name())?;
+        if self.config.retention.is_zero() || outcome != Outcome::Exported {
+            self.faults.step();
+            self.spool.remove(session)?;
+            self.journal.files_removed(session, "spool")?;
+        }
+        Ok(())
+    }
+
+    fn timeout_left(&self) -> Duration {
+        timeout(&self.state, &self.config.timeouts).saturating_sub(self.entered.elapsed())
+    }
+
+    fn state_message(&self) -> String {
+        let timeout_ms = Some(timeout(&self.state, &self.config.timeouts).as_millis() as u64);
+        let session = if matches!(self.state, State::Done { .. }) { self.closed } else { self.session };
+        Message::new(Body::State { session, state: self.state.clone(), timeout_ms }).to_line()
+    }
+
+    fn broadcast(&mut self, line: String) {
+        // A client that cannot keep up is dropped rather than allowed to hold anyone else up.
+        self.clients.retain(|(_, tx)| !matches!(tx.try_send(Some(line.clone())), Err(TrySendError::Full(_) | TrySendError::Disconnected(_))));
+    }
+
+    fn reply(&mut self, client: u64, body: Body) {
+        if let Some((_, tx)) = self.clients.iter().find(|c| c.0 == client) {
+            let _ = tx.try_send(Some(Message::new(body).to_line()));
+        }
+    }
+
+    /// Runs the machine on one event: effects, journal, then tell everyone. False: the event means nothing now.
+    pub fn fire(&mut self, event: Event) -> Result<bool, String> {
+        let Some(t) = transition(&self.state, &event, self.config.countdown_seconds) else { return Ok(false) };
+        let mut next = t.next;
+        if let State::Preview { glb_bytes } = &mut next {
+            if *glb_bytes == 0 {
+                *glb_bytes = self.glb_bytes;
+            }
+        }
+        let from = self.state.name();
+        let changed = next.name() != from;
+        // A new visit needs its journal row before its first transition.
+        if t.effects.contains(&Effect::OpenSession) {
+            self.faults.step();
+            let id = self.journal.open_session()?;
+            self.spool.create(id)?;
+            self.session = Some(id);
+            self.glb_bytes = 0;
+            let _ = self.jobs.send(Job::NewGuest(id));
+        }
+        if changed {
+            self.faults.step();
+            self.journal.transition(self.session, from, &event_name(&event), next.name())?;
+        }
+        if changed || event == Event::Timeout {
+            self.entered = Instant::now();
+        }
+        if matches!(next, State::Processing { .. }) && !matches!(self.state, State::Processing { .. }) {
+            self.stage_started = Instant::now();
+        }
+        self.state = next;
+        for effect in t.effects {
+            self.apply(effect)?;
+        }
+        if let Some(bar) = &self.progress_bar {
+            match &self.state {
+                State::Processing { stage, progress, .. } => {
+                    bar.set_message(stage.clone());
+                    bar.set_position((progress * 1000.0) as u64);
+                }
+                s => bar.set_message(s.name().to_string()),
+            }
+        }
+        let line = self.state_message();
+        self.broadcast(line);
+        Ok(true)
+    }
+
+    fn apply(&mut self, effect: Effect) -> Result<(), String> {
+        let session = self.session;
+        match effect {
+            Effect::OpenSession => {}
+            Effect::StartPreview => {
+                if let Some(s) = session {
+                    let _ = self.jobs.send(Job::Preview(s));
+                }
+            }
+            Effect::Capture => {
+                let _ = self.jobs.send(Job::StopPreview);
+                if let Some(s) = session {
+                    let dir = self.spool.create(s)?;
+                    let _ = self.jobs.send(Job::Capture { session: s, dir });
+                }
+            }
+            Effect::Reconstruct => {
+                if let Some(s) = session {
+                    let _ = self.jobs.send(Job::Reconstruct { session: s, dir: self.spool.dir(s) });
+                }
+            }
+            Effect::Export => {
+                if let Some(s) = session {
+                    let glb = self.spool.dir(s).join(GLB_NAME);
+                    let sha = self.journal.session(s)?.and_then(|r| r.glb_sha256).unwrap_or_default();
+                    let name = export_name(s);
+                    // Journaled before the first byte reaches the stick, so a restart knows what to look for.
+                    self.faults.step();
+                    self.journal.export_started(s, &name, &sha)?;
+                    let _ = self.jobs.send(Job::Export { session: s, glb, name, sha256: sha });
+                }
+            }
+            Effect::DiscardCapture => {
+                let _ = self.jobs.send(Job::StopPreview);
+                if let Some(s) = session {
+                    self.faults.step();
+                    self.spool.remove(s)?;
+                    self.journal.files_removed(s, "spool")?;
+                    self.spool.create(s)?;
+                }
+            }
+            Effect::CountRetake => self.journal.bump("retakes", 1)?,
+            Effect::CloseSession(outcome) => {
+                let _ = self.jobs.send(Job::StopPreview);
+                if let Some(s) = session {
+                    self.close(s, outcome)?;
+                }
+                self.closed = session;
+                self.session = None;
+            }
+            Effect::PurgeExpired => {
+                let keep: Vec<u64> = self.session.into_iter().collect();
+                for s in self.spool.purge(&keep, self.config.retention) {
+                    self.journal.files_removed(s, "spool")?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn status(&self) -> Result<OperatorStatus, String> {
+        let (spool_files, spool_bytes) = self.spool.usage();
+        let stick = export::find_stick(self.config.usb_folder.as_deref())
+            .ok()
+            .map(|s| (s.folder.display().to_string(), export::free_bytes(&s.folder).unwrap_or(0)));
+        Ok(OperatorStatus {
+            state: self.state.clone(),
+            session: self.session,
+            guests: self.journal.counter("guests")?,
+            exports: self.journal.counter("exports")?,
+            failures: self.journal.counter("failures")?,
+            retakes: self.journal.counter("retakes")?,
+            walk_aways: self.journal.counter("walk_aways")?,
+            spool_files,
+            spool_bytes,
+            stick,
+            uptime_s: self.started.elapsed().as_secs(),
+            rss_kb: rss_kb(),
+            open_fds: open_fds(),
+            clients: self.clients.len() as u64,
+        })
+    }
+
+    fn command(&mut self, client: u64, id: u64, command: Command) -> Result<(), String> {
+        let event = match command {
+            Command::Status => {
+                let status = self.status()?;
+                self.reply(client, Body::Status { id, status });
+                return Ok(());
+            }
+            Command::WipeSpool => {
+                if in_session(&self.state) {
+                    self.reply(client, Body::Rejected { id, reason: "a guest is in a visit".into() });
+                } else {
+                    for s in self.spool.purge(&[], Duration::ZERO) {
+                        self.journal.files_removed(s, "spool")?;
+                    }
+                    self.reply(client, Body::Accepted { id });
+                }
+                return Ok(());
+            }
+            Command::Start => Event::Start,
+            Command::Consent => Event::Consent,
+            Command::Decline => Event::Decline,
+            Command::Capture => Event::Capture,
+            Command::Retake => Event::Retake,
+            Command::Export => Event::Export,
+            Command::Delete => Event::Delete,
+            Command::Dismiss => Event::Dismiss,
+        };
+        let name = self.state.name();
+        if self.fire(event)? {
+            self.reply(client, Body::Accepted { id });
+        } else {
+            self.reply(client, Body::Rejected { id, reason: format!("not possible in state {name}") });
+        }
+        Ok(())
+    }
+
+    fn worker_result(&mut self, session: u64, result: WorkerResult) -> Result<(), String> {
+        // The camera comes back outside any visit.
+        let current = self.session == Some(session) || session == 0;
+        if !current {
+            return Ok(());
+        }
+        match result {
+            WorkerResult::Event(Event::Reconstructed { glb_bytes }) => {
+                let ms = self.stage_started.elapsed().as_secs_f64() * 1e3;
+                self.processed += 1;
+                self.mean_processing_ms += (ms - self.mean_processing_ms) / self.processed as f64;
+                self.glb_bytes = glb_bytes;
+                self.fire(Event::Reconstructed { glb_bytes })?;
+            }
+            WorkerResult::Event(Event::Progress { stage, progress, .. }) => {
+                let eta_ms = (self.mean_processing_ms - self.stage_started.elapsed().as_secs_f64() * 1e3).max(0.0) as u64;
+                self.fire(Event::Progress { stage, progress, eta_ms })?;
+            }
+            WorkerResult::Event(e) => {
+                self.fire(e)?;
+            }
+            WorkerResult::Frame { width, height, jpeg } => {
+                if matches!(self.state, State::LivePreview { .. }) {
+                    let line = Message::new(Body::PreviewFrame { width, height, jpeg_base64: api::base64(&jpeg) }).to_line();
+                    self.broadcast(line);
+                }
+            }
+            WorkerResult::Files(rows) => {
+                for row in rows {
+                    self.faults.step();
+                    self.journal.record_file(&row)?;
+                }
+            }
+            WorkerResult::Glb { sha256, bytes, stage_ms } => {
+                self.faults.step();
+                self.journal.set_glb(session, &sha256, bytes)?;
+                for (stage, ms) in stage_ms {
+                    self.journal.stage_time(session, &stage, ms)?;
+                }
+            }
+            WorkerResult::StickFile { path, sha256, bytes } => {
+                // Read back and flushed: journal it before the guest hears "done".
+                self.faults.step();
+                self.journal.export_done(session, &path, &sha256, bytes)?;
+                self.faults.pause("export.journaled");
+            }
+        }
+        Ok(())
+    }
+
+    /// The main loop, until [`Input::Shutdown`].
+    pub fn run(&mut self) -> Result<(), String> {
+        loop {
+            let wait = self.timeout_left();
+            match self.inputs.recv_timeout(wait) {
+                Ok(Input::Connected { client, tx }) => {
+                    let _ = tx.try_send(Some(self.state_message()));
+                    self.clients.push((client, tx));
+                }
+                Ok(Input::Disconnected { client }) => self.clients.retain(|c| c.0 != client),
+                Ok(Input::Command { client, id, command }) => self.command(client, id, command)?,
+                Ok(Input::Worker { session, result }) => self.worker_result(session, result)?,
+                Ok(Input::Shutdown) => break,
+                Err(RecvTimeoutError::Timeout) => {
+                    if let State::Error { cause: ErrorCause::CameraLost, .. } = self.state {
+                        let _ = self.jobs.send(Job::ProbeCamera);
+                        self.entered = Instant::now();
+                    } else {
+                        let step = matches!(self.state, State::Countdown { .. } | State::Attract);
+                        if self.fire(Event::Timeout)? && !step {
+                            self.journal.bump("timeouts", 1)?;
+                        }
+                    }
+                }
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+        }
+        for (_, tx) in self.clients.drain(..) {
+            let _ = tx.try_send(None);
+        }
+        if let Some(bar) = &self.progress_bar {
+            bar.finish_and_clear();
+        }
+        Ok(())
+    }
+}
+
+fn event_name(e: &Event) -> String {
+    let s = format!("{e:?}");
+    s.split(['(', ' ', '{']).next().unwrap_or("").to_lowercase()
+}
+
+fn file_row(session: u64, path: &Path, bytes: &[u8]) -> FileRow {
+    FileRow {
+        session,
+        place: "spool".into(),
+        path: path.to_string_lossy().into_owned(),
+        sha256: sha256_hex(bytes),
+        bytes: bytes.len() as u64,
+    }
+}
+
+fn png(frame: &lifelike_core::frame::Frame) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    frame.rgb.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png).map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+fn thumbnail(frame: &lifelike_core::frame::Frame) -> Option<(u32, u32, Vec<u8>)> {
+    let (w, h) = frame.rgb.dimensions();
+    let scale = 160.0 / w.max(1) as f32;
+    let (tw, th) = (160, ((h as f32 * scale) as u32).max(1));
+    let small = image::imageops::thumbnail(&frame.rgb, tw, th);
+    let mut out = Vec::new();
+    small.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Jpeg).ok()?;
+    Some((tw, th, out))
+}
+
+fn worker(
+    mut booth: Box<dyn Booth>,
+    mut pipeline: Box<dyn Pipeline>,
+    jobs: Receiver<Job>,
+    out: Sender<Input>,
+    faults: Arc<Faults>,
+    usb: (Option<PathBuf>, bool),
+) {
+    let send = |session: u64, result: WorkerResult| {
+        let _ = out.send(Input::Worker { session, result });
+    };
+    let event = |session: u64, e: Event| send(session, WorkerResult::Event(e));
+    let mut previewing: Option<u64> = None;
+    let mut capture: Option<Capture> = None;
+    loop {
+        let job = if previewing.is_some() {
+            match jobs.recv_timeout(Duration::from_millis(100)) {
+                Ok(j) => Some(j),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => return,
+            }
+        } else {
+            match jobs.recv() {
+                Ok(j) => Some(j),
+                Err(_) => return,
+            }
+        };
+        match job {
+            None => {
+                let Some(s) = previewing else { continue };
+                let frame = if faults.flag("camera-off") {
+                    Err("the camera stopped delivering frames".to_string())
+                } else {
+                    booth.source().grab().map_err(|e| e.to_string())
+                };
+                match frame {
+                    Ok(f) => {
+                        if let Some((width, height, jpeg)) = thumbnail(&f) {
+                            send(s, WorkerResult::Frame { width, height, jpeg });
+                        }
+                        match pipeline.pose_guide(&f) {
+                            Ok(g) => event(s, Event::PoseGuide(g)),
+                            Err(e) => log(&format!("pose guide: {e}")),
+                        }
+                    }
+                    Err(e) => {
+                        previewing = None;
+                        event(s, Event::CameraLost(e));
+                    }
+                }
+            }
+            Some(Job::NewGuest(visit)) => {
+                capture = None;
+                booth.next_guest(visit);
+            }
+            Some(Job::Preview(s)) => previewing = Some(s),
+            Some(Job::StopPreview) => previewing = None,
+            Some(Job::ProbeCamera) => {
+                if !faults.flag("camera-off") && booth.source().grab().is_ok() {
+                    event(0, Event::CameraBack);
+                }
+            }
+            Some(Job::Capture { session, dir }) => {
+                previewing = None;
+                faults.pause("capture");
+                let result = (|| -> Result<Vec<FileRow>, String> {
+                    if faults.flag("camera-off") {
+                        return Err("the camera stopped delivering frames".into());
+                    }
+                    let plate = booth.source().clean_plate().map_err(|e| format!("clean plate: {e}"))?;
+                    let photo = booth.source().grab().map_err(|e| format!("photo: {e}"))?;
+                    let mut rows = Vec::new();
+                    for (name, frame) in [("plate.png", &plate), ("photo.png", &photo)] {
+                        let bytes = png(frame)?;
+                        let path = dir.join(name);
+                        faults.step();
+                        write_atomically(&path, &bytes).map_err(|e| format!("spool {}: {e}", path.display()))?;
+                        rows.push(file_row(session, &path, &bytes));
+                    }
+                    capture = Some(Capture { plate, photo, calibration: booth.calibration() });
+                    Ok(rows)
+                })();
+                match result {
+                    Ok(rows) => {
+                        send(session, WorkerResult::Files(rows));
+                        event(session, Event::Captured);
+                    }
+                    Err(e) => event(session, Event::CameraLost(e)),
+                }
+            }
+            Some(Job::Reconstruct { session, dir }) => {
+                let Some(c) = capture.take() else {
+                    event(session, Event::ReconstructionFailed("no photo was taken".into()));
+                    continue;
+                };
+                let t = Instant::now();
+                let mut stage_ms = Vec::new();
+                let mut last = (String::from("start"), Instant::now());
+                let result = if faults.flag("reconstruct-fail") {
+                    Err("reconstruction: injected failure".to_string())
+                } else {
+                    pipeline.reconstruct(&c, &mut |stage, fraction| {
+                        stage_ms.push((last.0.clone(), last.1.elapsed().as_secs_f64() * 1e3));
+                        last = (stage.to_string(), Instant::now());
+                        event(session, Event::Progress { stage: stage.into(), progress: fraction, eta_ms: 0 });
+                    })
+                };
+                stage_ms.push((last.0.clone(), last.1.elapsed().as_secs_f64() * 1e3));
+                stage_ms.retain(|s| s.0 != "start");
+                stage_ms.push(("processing".into(), t.elapsed().as_secs_f64() * 1e3));
+                let written = result.and_then(|glb| {
+                    let path = dir.join(GLB_NAME);
+                    faults.step();
+                    write_atomically(&path, &glb).map_err(|e| format!("spool {}: {e}", path.display()))?;
+                    Ok((path, glb))
+                });
+                match written {
+                    Ok((path, glb)) => {
+                        let row = file_row(session, &path, &glb);
+                        send(session, WorkerResult::Files(vec![row.clone()]));
+                        send(session, WorkerResult::Glb { sha256: row.sha256, bytes: row.bytes, stage_ms });
+                        event(session, Event::Reconstructed { glb_bytes: row.bytes });
+                    }
+                    Err(e) => event(session, Event::ReconstructionFailed(e)),
+                }
+            }
+            Some(Job::Export { session, glb, name, sha256 }) => {
+                let result = (|| {
+                    let stick = export::find_stick(usb.0.as_deref()).map_err(|e| (e.cause, e.message))?;
+                    let bytes = std::fs::read(&glb).map_err(|e| (ErrorCause::StickPulled, format!("spool: {e}")))?;
+                    faults.pause("export.before_write");
+                    faults.step();
+                    let path = export::export(&stick, &name, &bytes, &sha256).map_err(|e| (e.cause, e.message))?;
+                    faults.pause("export.after_write");
+                    let safe = export::release(&stick, usb.1);
+                    Ok::<_, (ErrorCause, String)>((path, bytes.len() as u64, safe))
+                })();
+                match result {
+                    Ok((path, bytes, safe_to_remove)) => {
+                        send(session, WorkerResult::StickFile { path: path.to_string_lossy().into(), sha256, bytes });
+                        event(session, Event::Exported { file: name, safe_to_remove });
+                    }
+                    Err((cause, message)) => event(session, Event::ExportFailed { cause, message }),
+                }
+            }
+        }
+    }
+}
+
+pub fn rss_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse().ok()))
+        })
+        .unwrap_or(0)
+}
+
+pub fn open_fds() -> u64 {
+    std::fs::read_dir("/proc/self/fd").map(|d| d.count() as u64).unwrap_or(0)
+}
+
+/// `lifelike kiosk`: the daemon, its API socket, and (with `auto_guests`) the automatic guest.
+pub struct KioskOptions {
+    pub config: Config,
+    pub auto_guests: Option<u64>,
+    pub summary: Option<PathBuf>,
+}
+
+pub fn run(options: KioskOptions) -> Result<String, String> {
+    let parts_config = options.config.clone();
+    serve(options, Box::new(move || pipeline::from_config(&parts_config)), Arc::new(Faults::from_env()), true)
+}
+
+/// The daemon on given parts (tests pass a stand-in booth and pipeline), until the automatic guest is done or,
+/// without one, forever.
+pub fn serve(options: KioskOptions, parts: PartsFactory, faults: Arc<Faults>, take_home: bool) -> Result<String, String> {
+    let config = options.config.clone();
+    // A full stick (or a file-size limit) must be an error from write(), not a signal that kills the booth.
+    // SAFETY: setting a signal's disposition to ignore has no preconditions.
+    unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
+    let mut kiosk = Kiosk::new(config.clone(), parts, faults)?;
+    let server = server::Server::bind(&config.socket, config.group.as_deref(), kiosk.sender())?;
+    log(&format!("listening on {}", config.socket.display()));
+    // Tell systemd (Type=notify) that the socket is there; outside systemd this does nothing.
+    let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+    if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        kiosk.show_progress_bar();
+    }
+    let guest = options.auto_guests.map(|n| {
+        let socket = config.socket.clone();
+        let stick = config.usb_folder.clone();
+        let spool = config.spool.clone();
+        let tx = kiosk.sender();
+        std::thread::spawn(move || {
+            let summary = guest::run(&socket, n, stick.as_deref(), &spool, take_home);
+            let _ = tx.send(Input::Shutdown);
+            summary
+        })
+    });
+    kiosk.run()?;
+    drop(server);
+    match guest {
+        None => Ok("kiosk stopped".into()),
+        Some(handle) => {
+            let summary = handle.join().map_err(|_| "the automatic guest panicked".to_string())??;
+            let json = serde_json::to_string_pretty(&summary.json).expect("JSON");
+            if let Some(path) = &options.summary {
+                write_atomically(path, json.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+            }
+            if summary.failures > 0 {
+                return Err(format!("{}\n{json}", summary.report));
+            }
+            Ok(summary.report)
+        }
+    }
+}
