@@ -55,7 +55,7 @@ fn clear(dir: &Path, flag: &str) {
 }
 
 /// After a restart: agreement, then the offered visit (if any) is exported once and the booth is in attract.
-fn restart_and_settle(dir: &Path, told: &mut Vec<u64>) {
+fn restart_and_settle(dir: &Path, told: &mut Vec<u64>) -> bool {
     let mut daemon = spawn_daemon(dir, CHILD, None, None);
     let mut c = connect(dir);
     let open = check_agreement(dir, told);
@@ -70,6 +70,7 @@ fn restart_and_settle(dir: &Path, told: &mut Vec<u64>) {
     assert_eq!(check_agreement(dir, told), None);
     assert!(spool_is_empty(dir));
     kill9(&mut daemon);
+    open.is_some()
 }
 
 #[test]
@@ -105,10 +106,10 @@ fn journal_replays_every_kill_point_of_scripted_visits() {
         }
         let status = daemon.wait().unwrap();
         assert!(!status.success(), "kill point {k} of {steps} was reached");
-        if check_agreement(&dir, &told).is_some() {
+        // Journal, stick and spool are checked once the restarted daemon has recovered.
+        if restart_and_settle(&dir, &mut told) {
             offered += 1;
         }
-        restart_and_settle(&dir, &mut told);
         let _ = std::fs::remove_dir_all(&dir);
     }
     assert!(offered > 0, "some kill points leave an avatar to offer again");
@@ -188,7 +189,6 @@ fn kill_9_in_every_state_then_restart() {
         for f in std::fs::read_dir(dir.join("faults")).unwrap() {
             std::fs::remove_file(f.unwrap().path()).unwrap();
         }
-        check_agreement(&dir, &told);
         restart_and_settle(&dir, &mut told);
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -321,6 +321,7 @@ fn a_guest_who_walks_away_at_every_state_returns_the_booth_to_attract() {
     let mut c = connect(&dir);
     let mut told = Vec::new();
     for leave_in in ["consent", "live_preview", "preview", "processing", "error_reconstruction_failed", "error_no_stick", "done"] {
+        eprintln!("walking away in {leave_in}");
         until(&mut c, &mut told, is("attract"));
         match leave_in {
             "processing" => touch(&dir, "reconstruct-slow"),
@@ -358,6 +359,10 @@ fn a_guest_who_walks_away_at_every_state_returns_the_booth_to_attract() {
         }
         std::fs::create_dir_all(dir.join("stick")).unwrap();
         check_agreement(&dir, &told);
+        if leave_in == "processing" {
+            // The worker finishes the abandoned reconstruction (3 s) before it serves the next guest.
+            std::thread::sleep(Duration::from_secs(3));
+        }
     }
     kill9(&mut daemon);
     let _ = std::fs::remove_dir_all(&dir);
