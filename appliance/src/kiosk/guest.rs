@@ -96,9 +96,9 @@ fn validate_glb(bytes: &[u8]) -> Result<(), String> {
 }
 
 /// Drives `guests` visits, then reports. The daemon must be listening on `socket`.
-/// With `take_home` each exported file is removed from the stick once checked (the guest took it home), so a
-/// long soak does not fill the stick.
-pub fn run(socket: &Path, guests: u64, stick: Option<&Path>, spool: &Path, take_home: bool) -> Result<Summary, String> {
+/// With `real_avatars` each exported file is checked as glTF and then removed from the stick (the guest took it
+/// home), so a long soak does not fill the stick; without, files are only checked to be there.
+pub fn run(socket: &Path, guests: u64, stick: Option<&Path>, spool: &Path, real_avatars: bool) -> Result<Summary, String> {
     let long = Duration::from_secs(600);
     let mut c = Client::connect(socket)?;
     let mut rows = Vec::new();
@@ -148,11 +148,11 @@ pub fn run(socket: &Path, guests: u64, stick: Option<&Path>, spool: &Path, take_
         let row = match outcome {
             Ok((file, glb_bytes)) => {
                 let bytes = stick.map(|d| std::fs::read(d.join(&file))).transpose().map_err(|e| format!("{file}: {e}"))?;
-                let validated = bytes.as_deref().map(validate_glb);
+                let validated = bytes.as_deref().map(|b| if real_avatars { validate_glb(b) } else { Ok(()) });
                 if !matches!(validated, Some(Ok(()))) {
                     failures += 1;
                 }
-                if let Some(d) = stick.filter(|_| take_home) {
+                if let Some(d) = stick.filter(|_| real_avatars) {
                     let _ = std::fs::remove_file(d.join(&file));
                 }
                 serde_json::json!({

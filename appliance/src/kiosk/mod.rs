@@ -761,9 +761,10 @@ pub fn run(options: KioskOptions) -> Result<String, String> {
     serve(options, Box::new(move || pipeline::from_config(&parts_config)), Arc::new(Faults::from_env()), true)
 }
 
-/// The daemon on given parts (tests pass a stand-in booth and pipeline), until the automatic guest is done or,
-/// without one, forever.
-pub fn serve(options: KioskOptions, parts: PartsFactory, faults: Arc<Faults>, take_home: bool) -> Result<String, String> {
+/// The daemon on given parts, until the automatic guest is done or, without one, forever. `real_avatars`: the
+/// automatic guest checks each file as glTF and takes it home (removes it); tests with a stand-in pipeline whose
+/// bytes are not glTF pass false and leave the files for their checks.
+pub fn serve(options: KioskOptions, parts: PartsFactory, faults: Arc<Faults>, real_avatars: bool) -> Result<String, String> {
     let config = options.config.clone();
     // A full stick (or a file-size limit) must be an error from write(), not a signal that kills the booth.
     // SAFETY: setting a signal's disposition to ignore has no preconditions.
@@ -782,7 +783,7 @@ pub fn serve(options: KioskOptions, parts: PartsFactory, faults: Arc<Faults>, ta
         let spool = config.spool.clone();
         let tx = kiosk.sender();
         std::thread::spawn(move || {
-            let summary = guest::run(&socket, n, stick.as_deref(), &spool, take_home);
+            let summary = guest::run(&socket, n, stick.as_deref(), &spool, real_avatars);
             let _ = tx.send(Input::Shutdown);
             summary
         })
