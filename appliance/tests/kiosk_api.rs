@@ -76,7 +76,11 @@ fn fuzzed_lines_close_only_their_own_connection() {
     for (bytes, reason) in &cases {
         let reply = hostile(&dir, bytes);
         let last = reply.lines().last().unwrap_or("");
-        assert!(last.contains("protocol_error"), "{} bytes: the connection ends with a protocol error: {last}", bytes.len());
+        assert!(
+            last.contains("protocol_error"),
+            "{} bytes: the connection ends with a protocol error: {last}",
+            bytes.len()
+        );
         assert!(last.contains(reason), "{last} should say {reason}");
         status_ok(&mut good);
     }
@@ -120,7 +124,11 @@ fn connects_as(socket: &std::path::Path, uid: u32, gid: u32) -> bool {
             for (i, b) in path.as_bytes().iter().enumerate() {
                 addr.sun_path[i] = *b as libc::c_char;
             }
-            let r = libc::connect(fd, &addr as *const _ as *const libc::sockaddr, std::mem::size_of::<libc::sockaddr_un>() as u32);
+            let r = libc::connect(
+                fd,
+                &addr as *const _ as *const libc::sockaddr,
+                std::mem::size_of::<libc::sockaddr_un>() as u32,
+            );
             libc::_exit(if r == 0 { 0 } else { 1 });
         }
         let mut status = 0;
@@ -135,7 +143,8 @@ fn only_the_booths_group_may_connect() {
     let dir = booth_dir("perm", 30.0);
     // The folder is open to all, so only the socket's own mode and group decide.
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let cfg = std::fs::read_to_string(dir.join("kiosk.toml")).unwrap().replace("[api]\n", "[api]\ngroup = \"nogroup\"\n");
+    let cfg =
+        std::fs::read_to_string(dir.join("kiosk.toml")).unwrap().replace("[api]\n", "[api]\ngroup = \"nogroup\"\n");
     std::fs::write(dir.join("kiosk.toml"), cfg).unwrap();
     let mut daemon = spawn_daemon(&dir, "child_daemon", None, None);
     let _ = connect(&dir);

@@ -136,7 +136,9 @@ fn kill_9_in_every_state_then_restart() {
     for target in targets {
         let dir = booth_dir(&format!("k9-{}", target.replace('.', "-")), 30.0);
         // A slower countdown so the kill lands inside it.
-        let cfg = std::fs::read_to_string(dir.join("kiosk.toml")).unwrap().replace("countdown_step = 0.02", "countdown_step = 1.0");
+        let cfg = std::fs::read_to_string(dir.join("kiosk.toml"))
+            .unwrap()
+            .replace("countdown_step = 0.02", "countdown_step = 1.0");
         std::fs::write(dir.join("kiosk.toml"), cfg).unwrap();
         let mut daemon = spawn_daemon(&dir, CHILD, None, None);
         let mut c = connect(&dir);
@@ -177,7 +179,7 @@ fn kill_9_in_every_state_then_restart() {
                     std::fs::remove_dir(dir.join("stick")).unwrap();
                 }
                 cmd(&mut c, Command::Export);
-                if let Some(point) = target.strip_prefix("") .filter(|t| t.starts_with("export.")) {
+                if let Some(point) = target.strip_prefix("").filter(|t| t.starts_with("export.")) {
                     wait_paused(&dir, point);
                 } else {
                     until(&mut c, &mut told, is(target));
@@ -256,7 +258,10 @@ fn full_stick_by_file_size_limit_and_by_free_space() {
         let session = to_preview(&mut c, &mut told);
         cmd(&mut c, Command::Export);
         let (_, s) = until(&mut c, &mut told, |s| !matches!(s, State::Export));
-        assert!(matches!(&s, State::Error { cause: ErrorCause::StickFull, message } if message.contains("MB free")), "{s:?}");
+        assert!(
+            matches!(&s, State::Error { cause: ErrorCause::StickFull, message } if message.contains("MB free")),
+            "{s:?}"
+        );
         assert_eq!(std::fs::read_dir(&stick).unwrap().count(), 0, "nothing written to a full stick");
         assert!(std::process::Command::new("umount").arg(&stick).status().unwrap().success());
         cmd(&mut c, Command::Export);
@@ -320,7 +325,9 @@ fn a_guest_who_walks_away_at_every_state_returns_the_booth_to_attract() {
     let mut daemon = spawn_daemon(&dir, CHILD, None, None);
     let mut c = connect(&dir);
     let mut told = Vec::new();
-    for leave_in in ["consent", "live_preview", "preview", "processing", "error_reconstruction_failed", "error_no_stick", "done"] {
+    for leave_in in
+        ["consent", "live_preview", "preview", "processing", "error_reconstruction_failed", "error_no_stick", "done"]
+    {
         eprintln!("walking away in {leave_in}");
         until(&mut c, &mut told, is("attract"));
         match leave_in {

@@ -22,16 +22,32 @@ pub enum State {
     /// A guest pressed start; the privacy notice waits for their consent.
     Consent,
     /// The camera's view with a pose guide; `guide` is None until the first frame was looked at.
-    LivePreview { guide: Option<PoseGuide> },
-    Countdown { seconds_left: u32 },
+    LivePreview {
+        guide: Option<PoseGuide>,
+    },
+    Countdown {
+        seconds_left: u32,
+    },
     Capture,
-    Processing { stage: String, progress: f32, eta_ms: u64 },
+    Processing {
+        stage: String,
+        progress: f32,
+        eta_ms: u64,
+    },
     /// The avatar is ready: export it, retake, or delete.
-    Preview { glb_bytes: u64 },
+    Preview {
+        glb_bytes: u64,
+    },
     Export,
     /// The file is on the stick, verified and flushed; `safe_to_remove` once the stick is unmounted or synced.
-    Done { file: String, safe_to_remove: bool },
-    Error { cause: ErrorCause, message: String },
+    Done {
+        file: String,
+        safe_to_remove: bool,
+    },
+    Error {
+        cause: ErrorCause,
+        message: String,
+    },
 }
 
 impl State {
@@ -130,14 +146,32 @@ pub struct Message {
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Body {
     /// The state changed (or, on connect, what it is); `session` is the journal's id of the visit.
-    State { session: Option<u64>, state: State, timeout_ms: Option<u64> },
+    State {
+        session: Option<u64>,
+        state: State,
+        timeout_ms: Option<u64>,
+    },
     /// A small JPEG of the live view, base64.
-    PreviewFrame { width: u32, height: u32, jpeg_base64: String },
-    Accepted { id: u64 },
-    Rejected { id: u64, reason: String },
-    Status { id: u64, status: OperatorStatus },
+    PreviewFrame {
+        width: u32,
+        height: u32,
+        jpeg_base64: String,
+    },
+    Accepted {
+        id: u64,
+    },
+    Rejected {
+        id: u64,
+        reason: String,
+    },
+    Status {
+        id: u64,
+        status: OperatorStatus,
+    },
     /// The line could not be read; the daemon closes the connection after this.
-    ProtocolError { reason: String },
+    ProtocolError {
+        reason: String,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -211,7 +245,8 @@ pub fn base64(bytes: &[u8]) -> String {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
     for chunk in bytes.chunks(3) {
-        let n = (chunk[0] as u32) << 16 | (*chunk.get(1).unwrap_or(&0) as u32) << 8 | *chunk.get(2).unwrap_or(&0) as u32;
+        let n =
+            (chunk[0] as u32) << 16 | (*chunk.get(1).unwrap_or(&0) as u32) << 8 | *chunk.get(2).unwrap_or(&0) as u32;
         for k in 0..4 {
             if k <= chunk.len() {
                 out.push(ALPHABET[(n >> (18 - 6 * k) & 63) as usize] as char);

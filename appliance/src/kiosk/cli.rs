@@ -9,7 +9,8 @@ use std::time::Duration;
 pub fn main(command: &str, args: &[String], usage: &str) -> Result<String, String> {
     let mut it = args.iter();
     let mut config_file = None;
-    let (mut camera, mut profile, mut auto_guests, mut dir, mut summary, mut socket) = (None, None, None, None, None, None);
+    let (mut camera, mut profile, mut auto_guests, mut dir, mut summary, mut socket) =
+        (None, None, None, None, None, None);
     let (mut defaults, mut check) = (false, None);
     while let Some(flag) = it.next() {
         let mut value = || it.next().cloned().ok_or_else(|| format!("{flag} needs a value\n{usage}"));
@@ -65,7 +66,8 @@ pub fn main(command: &str, args: &[String], usage: &str) -> Result<String, Strin
                 std::fs::create_dir_all(d.join("stick")).map_err(|e| format!("{}: {e}", d.display()))?;
                 config = config.sandboxed(d);
             }
-            let summary = summary.or_else(|| dir.as_ref().filter(|_| auto_guests.is_some()).map(|d| d.join("summary.json")));
+            let summary =
+                summary.or_else(|| dir.as_ref().filter(|_| auto_guests.is_some()).map(|d| d.join("summary.json")));
             super::run(KioskOptions { config, auto_guests, summary })
         }
     }

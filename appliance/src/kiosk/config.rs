@@ -247,7 +247,11 @@ impl Config {
             "booth" => Profile::Booth,
             "small" => Profile::Small,
             other => {
-                return Err(r.err("reconstruction", "profile", &format!("\"{other}\": expected \"booth\" or \"small\"")));
+                return Err(r.err(
+                    "reconstruction",
+                    "profile",
+                    &format!("\"{other}\": expected \"booth\" or \"small\""),
+                ));
             }
         };
         let texture_size = match r.integer("reconstruction", "texture_size", 0, 8192)? {
@@ -316,7 +320,10 @@ impl Config {
 }
 
 fn header_line(source: &str, section: &str) -> usize {
-    source.lines().position(|l| l.trim().trim_start_matches('[').trim_end_matches(']').trim() == section).map_or(0, |n| n + 1)
+    source
+        .lines()
+        .position(|l| l.trim().trim_start_matches('[').trim_end_matches(']').trim() == section)
+        .map_or(0, |n| n + 1)
 }
 
 #[cfg(test)]

@@ -87,7 +87,11 @@ pub fn export(stick: &Stick, name: &str, bytes: &[u8], sha256: &str) -> Result<P
         Ok(free) if free < needed => {
             return Err(fail(
                 ErrorCause::StickFull,
-                format!("the stick has {:.1} MB free, the avatar needs {:.1} MB", free as f64 / 1e6, needed as f64 / 1e6),
+                format!(
+                    "the stick has {:.1} MB free, the avatar needs {:.1} MB",
+                    free as f64 / 1e6,
+                    needed as f64 / 1e6
+                ),
             ));
         }
         Ok(_) => {}

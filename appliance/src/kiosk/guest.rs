@@ -49,17 +49,21 @@ impl Client {
     }
 
     /// Reads until a state message satisfies `want`; returns it and its session.
-    pub fn wait_state(&mut self, timeout: Duration, mut want: impl FnMut(&State) -> bool) -> Result<(Option<u64>, State), String> {
+    pub fn wait_state(
+        &mut self,
+        timeout: Duration,
+        mut want: impl FnMut(&State) -> bool,
+    ) -> Result<(Option<u64>, State), String> {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return Err(format!("no wanted state within {timeout:?}"));
             }
-            if let Body::State { session, state, .. } = self.next(left)?.body {
-                if want(&state) {
-                    return Ok((session, state));
-                }
+            if let Body::State { session, state, .. } = self.next(left)?.body
+                && want(&state)
+            {
+                return Ok((session, state));
             }
         }
     }
@@ -98,7 +102,13 @@ fn validate_glb(bytes: &[u8]) -> Result<(), String> {
 /// Drives `guests` visits, then reports. The daemon must be listening on `socket`.
 /// With `real_avatars` each exported file is checked as glTF and then removed from the stick (the guest took it
 /// home), so a long soak does not fill the stick; without, files are only checked to be there.
-pub fn run(socket: &Path, guests: u64, stick: Option<&Path>, spool: &Path, real_avatars: bool) -> Result<Summary, String> {
+pub fn run(
+    socket: &Path,
+    guests: u64,
+    stick: Option<&Path>,
+    spool: &Path,
+    real_avatars: bool,
+) -> Result<Summary, String> {
     let long = Duration::from_secs(600);
     let mut c = Client::connect(socket)?;
     let mut rows = Vec::new();
@@ -147,7 +157,8 @@ pub fn run(socket: &Path, guests: u64, stick: Option<&Path>, spool: &Path, real_
         })();
         let row = match outcome {
             Ok((file, glb_bytes)) => {
-                let bytes = stick.map(|d| std::fs::read(d.join(&file))).transpose().map_err(|e| format!("{file}: {e}"))?;
+                let bytes =
+                    stick.map(|d| std::fs::read(d.join(&file))).transpose().map_err(|e| format!("{file}: {e}"))?;
                 let validated = bytes.as_deref().map(|b| if real_avatars { validate_glb(b) } else { Ok(()) });
                 if !matches!(validated, Some(Ok(()))) {
                     failures += 1;

@@ -16,8 +16,14 @@ pub struct Journal {
 pub enum ExportState {
     None,
     /// About to write `file` with this hash to the stick (committed before the first byte is written).
-    Started { file: String, sha256: String },
-    Done { file: String, sha256: String },
+    Started {
+        file: String,
+        sha256: String,
+    },
+    Done {
+        file: String,
+        sha256: String,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -103,8 +109,7 @@ impl Journal {
 
     pub fn open_session(&mut self) -> Result<u64, String> {
         let tx = self.db.transaction().map_err(sql)?;
-        tx.execute("INSERT INTO sessions (opened_ms, state) VALUES (?1, 'consent')", params![now_ms()])
-            .map_err(sql)?;
+        tx.execute("INSERT INTO sessions (opened_ms, state) VALUES (?1, 'consent')", params![now_ms()]).map_err(sql)?;
         let id = tx.last_insert_rowid() as u64;
         bump(&tx, "guests", 1)?;
         tx.commit().map_err(sql)?;
@@ -221,7 +226,10 @@ impl Journal {
 
     pub fn stage_time(&mut self, session: u64, stage: &str, ms: f64) -> Result<(), String> {
         self.db
-            .execute("INSERT INTO stage_times (session, stage, ms) VALUES (?1, ?2, ?3)", params![session as i64, stage, ms])
+            .execute(
+                "INSERT INTO stage_times (session, stage, ms) VALUES (?1, ?2, ?3)",
+                params![session as i64, stage, ms],
+            )
             .map_err(sql)?;
         Ok(())
     }
@@ -282,8 +290,7 @@ impl Journal {
 
     /// The states a session went through, in order.
     pub fn states_of(&self, session: u64) -> Result<Vec<String>, String> {
-        let mut q =
-            self.db.prepare("SELECT to_state FROM transitions WHERE session = ?1 ORDER BY id").map_err(sql)?;
+        let mut q = self.db.prepare("SELECT to_state FROM transitions WHERE session = ?1 ORDER BY id").map_err(sql)?;
         let rows = q.query_map(params![session as i64], |r| r.get(0)).map_err(sql)?;
         rows.collect::<Result<Vec<String>, _>>().map_err(sql)
     }

@@ -23,11 +23,23 @@ pub enum Event {
     Captured,
     CameraLost(String),
     CameraBack,
-    Progress { stage: String, progress: f32, eta_ms: u64 },
-    Reconstructed { glb_bytes: u64 },
+    Progress {
+        stage: String,
+        progress: f32,
+        eta_ms: u64,
+    },
+    Reconstructed {
+        glb_bytes: u64,
+    },
     ReconstructionFailed(String),
-    Exported { file: String, safe_to_remove: bool },
-    ExportFailed { cause: ErrorCause, message: String },
+    Exported {
+        file: String,
+        safe_to_remove: bool,
+    },
+    ExportFailed {
+        cause: ErrorCause,
+        message: String,
+    },
 }
 
 /// How a visit ended, as the journal records it.
@@ -129,10 +141,7 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
     use State as S;
     let attract = |outcome| to(S::Attract, vec![CloseSession(outcome)]);
     let camera_lost = |message: &String| {
-        to(
-            S::Error { cause: ErrorCause::CameraLost, message: message.clone() },
-            vec![CloseSession(Outcome::Failed)],
-        )
+        to(S::Error { cause: ErrorCause::CameraLost, message: message.clone() }, vec![CloseSession(Outcome::Failed)])
     };
     match (state, event) {
         (S::Attract, E::Start) => to(S::Consent, vec![OpenSession]),
@@ -162,10 +171,9 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
             to(S::Processing { stage: stage.clone(), progress: *progress, eta_ms: *eta_ms }, vec![])
         }
         (S::Processing { .. }, E::Reconstructed { glb_bytes }) => to(S::Preview { glb_bytes: *glb_bytes }, vec![]),
-        (S::Processing { .. }, E::ReconstructionFailed(m)) => to(
-            S::Error { cause: ErrorCause::ReconstructionFailed, message: m.clone() },
-            vec![DiscardCapture],
-        ),
+        (S::Processing { .. }, E::ReconstructionFailed(m)) => {
+            to(S::Error { cause: ErrorCause::ReconstructionFailed, message: m.clone() }, vec![DiscardCapture])
+        }
         (S::Processing { .. }, E::Timeout) => to(
             S::Error { cause: ErrorCause::ReconstructionFailed, message: "the reconstruction took too long".into() },
             vec![DiscardCapture],
@@ -184,23 +192,21 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
         (S::Export, E::ExportFailed { cause, message }) => {
             to(S::Error { cause: *cause, message: message.clone() }, vec![])
         }
-        (S::Export, E::Timeout) => to(
-            S::Error { cause: ErrorCause::StickPulled, message: "the stick did not answer in time".into() },
-            vec![],
-        ),
+        (S::Export, E::Timeout) => {
+            to(S::Error { cause: ErrorCause::StickPulled, message: "the stick did not answer in time".into() }, vec![])
+        }
 
         // The visit is already closed (exported) when Done is entered.
         (S::Done { .. }, E::Timeout | E::Dismiss | E::Start) => to(S::Attract, vec![]),
 
         (S::Error { cause: ErrorCause::CameraLost, .. }, E::CameraBack) => to(S::Attract, vec![]),
-        (S::Error { cause: ErrorCause::ReconstructionFailed, .. }, E::Delete | E::Dismiss) => {
-            attract(Outcome::Failed)
-        }
+        (S::Error { cause: ErrorCause::ReconstructionFailed, .. }, E::Delete | E::Dismiss) => attract(Outcome::Failed),
         (S::Error { cause: ErrorCause::ReconstructionFailed, .. }, E::Timeout) => attract(Outcome::WalkedAway),
         // A stick error keeps the avatar in the spool: retry (after plugging a stick in) or give up.
-        (S::Error { cause: ErrorCause::NoStick | ErrorCause::StickFull | ErrorCause::StickPulled, .. }, E::Export | E::Dismiss) => {
-            to(S::Export, vec![Export])
-        }
+        (
+            S::Error { cause: ErrorCause::NoStick | ErrorCause::StickFull | ErrorCause::StickPulled, .. },
+            E::Export | E::Dismiss,
+        ) => to(S::Export, vec![Export]),
         (S::Error { cause: ErrorCause::NoStick | ErrorCause::StickFull | ErrorCause::StickPulled, .. }, E::Delete) => {
             attract(Outcome::Deleted)
         }

@@ -83,11 +83,23 @@ impl Faults {
 
 /// Everything that reaches the main loop.
 pub enum Input {
-    Connected { client: u64, tx: SyncSender<Option<String>> },
-    Disconnected { client: u64 },
-    Command { client: u64, id: u64, command: Command },
+    Connected {
+        client: u64,
+        tx: SyncSender<Option<String>>,
+    },
+    Disconnected {
+        client: u64,
+    },
+    Command {
+        client: u64,
+        id: u64,
+        command: Command,
+    },
     /// A worker result for a session (dropped when that session is no longer the current one).
-    Worker { session: u64, result: WorkerResult },
+    Worker {
+        session: u64,
+        result: WorkerResult,
+    },
     Shutdown,
 }
 
@@ -116,7 +128,8 @@ pub fn export_name(session: u64) -> String {
 
 pub const GLB_NAME: &str = "avatar.glb";
 
-pub type PartsFactory = Box<dyn FnOnce() -> Result<(Box<dyn Booth>, Box<dyn Pipeline>), String> + Send>;
+pub type Parts = (Box<dyn Booth>, Box<dyn Pipeline>);
+pub type PartsFactory = Box<dyn FnOnce() -> Result<Parts, String> + Send>;
 
 pub struct Kiosk {
     config: Config,
@@ -244,7 +257,8 @@ impl Kiosk {
                 }
             }
             let glb = self.spool.dir(s.id).join(GLB_NAME);
-            let spooled = s.glb_sha256.as_ref().is_some_and(|sha| std::fs::read(&glb).is_ok_and(|b| &sha256_hex(&b) == sha));
+            let spooled =
+                s.glb_sha256.as_ref().is_some_and(|sha| std::fs::read(&glb).is_ok_and(|b| &sha256_hex(&b) == sha));
             if spooled && k == open.len() - 1 {
                 resume = Some((s.id, s.glb_bytes.unwrap_or(0)));
             } else {
@@ -291,7 +305,9 @@ impl Kiosk {
 
     fn broadcast(&mut self, line: String) {
         // A client that cannot keep up is dropped rather than allowed to hold anyone else up.
-        self.clients.retain(|(_, tx)| !matches!(tx.try_send(Some(line.clone())), Err(TrySendError::Full(_) | TrySendError::Disconnected(_))));
+        self.clients.retain(|(_, tx)| {
+            !matches!(tx.try_send(Some(line.clone())), Err(TrySendError::Full(_) | TrySendError::Disconnected(_)))
+        });
     }
 
     fn reply(&mut self, client: u64, body: Body) {
@@ -304,10 +320,10 @@ impl Kiosk {
     pub fn fire(&mut self, event: Event) -> Result<bool, String> {
         let Some(t) = transition(&self.state, &event, self.config.countdown_seconds) else { return Ok(false) };
         let mut next = t.next;
-        if let State::Preview { glb_bytes } = &mut next {
-            if *glb_bytes == 0 {
-                *glb_bytes = self.glb_bytes;
-            }
+        if let State::Preview { glb_bytes } = &mut next
+            && *glb_bytes == 0
+        {
+            *glb_bytes = self.glb_bytes;
         }
         let from = self.state.name();
         let changed = next.name() != from;
@@ -482,7 +498,8 @@ impl Kiosk {
                 self.fire(Event::Reconstructed { glb_bytes })?;
             }
             WorkerResult::Event(Event::Progress { stage, progress, .. }) => {
-                let eta_ms = (self.mean_processing_ms - self.stage_started.elapsed().as_secs_f64() * 1e3).max(0.0) as u64;
+                let eta_ms =
+                    (self.mean_processing_ms - self.stage_started.elapsed().as_secs_f64() * 1e3).max(0.0) as u64;
                 self.fire(Event::Progress { stage, progress, eta_ms })?;
             }
             WorkerResult::Event(e) => {
@@ -490,7 +507,8 @@ impl Kiosk {
             }
             WorkerResult::Frame { width, height, jpeg } => {
                 if matches!(self.state, State::LivePreview { .. }) {
-                    let line = Message::new(Body::PreviewFrame { width, height, jpeg_base64: api::base64(&jpeg) }).to_line();
+                    let line =
+                        Message::new(Body::PreviewFrame { width, height, jpeg_base64: api::base64(&jpeg) }).to_line();
                     self.broadcast(line);
                 }
             }
@@ -764,7 +782,12 @@ pub fn run(options: KioskOptions) -> Result<String, String> {
 /// The daemon on given parts, until the automatic guest is done or, without one, forever. `real_avatars`: the
 /// automatic guest checks each file as glTF and takes it home (removes it); tests with a stand-in pipeline whose
 /// bytes are not glTF pass false and leave the files for their checks.
-pub fn serve(options: KioskOptions, parts: PartsFactory, faults: Arc<Faults>, real_avatars: bool) -> Result<String, String> {
+pub fn serve(
+    options: KioskOptions,
+    parts: PartsFactory,
+    faults: Arc<Faults>,
+    real_avatars: bool,
+) -> Result<String, String> {
     let config = options.config.clone();
     // A full stick (or a file-size limit) must be an error from write(), not a signal that kills the booth.
     // SAFETY: setting a signal's disposition to ignore has no preconditions.

@@ -74,7 +74,7 @@ pub struct BodyPriorPipeline {
 }
 
 /// The booth and pipeline a configuration asks for.
-pub fn from_config(config: &Config) -> Result<(Box<dyn Booth>, Box<dyn Pipeline>), String> {
+pub fn from_config(config: &Config) -> Result<super::Parts, String> {
     let body = Rc::new(BodyModel::load_default().map_err(|e| format!("cannot load the body model: {e}"))?);
     let models = PersonModels::load_default().map_err(|e| format!("cannot load the person models: {e}"))?;
     let booth: Box<dyn Booth> = match config.camera {

@@ -178,8 +178,10 @@ pub fn check_agreement(dir: &Path, told_done: &[u64]) -> Option<u64> {
     let sessions = journal.all_sessions().unwrap();
     let open: Vec<_> = sessions.iter().filter(|s| s.outcome.is_none()).collect();
     assert!(open.len() <= 1, "more than one open session: {open:?}");
-    let stick: Vec<String> =
-        std::fs::read_dir(dir.join("stick")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
+    let stick: Vec<String> = std::fs::read_dir(dir.join("stick"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into())
+        .collect();
     for name in &stick {
         assert!(!name.starts_with('.'), "a temporary on the stick: {name}");
     }
@@ -204,10 +206,15 @@ pub fn check_agreement(dir: &Path, told_done: &[u64]) -> Option<u64> {
         .unwrap_or_default();
     let open_id = open.first().map(|s| s.id);
     for name in &spool {
-        assert_eq!(Some(name.as_str()), open_id.map(|i| i.to_string()).as_deref(), "spool holds {name} with no open visit");
+        assert_eq!(
+            Some(name.as_str()),
+            open_id.map(|i| i.to_string()).as_deref(),
+            "spool holds {name} with no open visit"
+        );
     }
     if let Some(s) = open.first() {
-        let glb = std::fs::read(dir.join("spool").join(s.id.to_string()).join("avatar.glb")).expect("the offered avatar");
+        let glb =
+            std::fs::read(dir.join("spool").join(s.id.to_string()).join("avatar.glb")).expect("the offered avatar");
         assert_eq!(Some(sha256_hex(&glb)), s.glb_sha256, "the offered avatar is intact");
     }
     open_id
