@@ -121,6 +121,8 @@ fn gpu_forward_and_backward_match_the_cpu_on_random_batches() {
 fn gpu_adam_matches_the_cpu_and_training_follows_the_same_path() {
     let ctx = gpu();
     let (_, cfg) = configs().remove(0);
+    // One output: the end-to-end fit below has one target per point (Ψ_g's offset outputs are covered above).
+    let cfg = FieldConfig { mlp: MlpConfig { outputs: 1, ..cfg.mlp }, grid: cfg.grid };
     let field = Field::<f32>::new(cfg.clone(), 3).unwrap();
     let mut rng = SplitMix64::new(5);
 

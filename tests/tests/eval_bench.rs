@@ -38,12 +38,25 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
             for v in [s.chamfer_cm, s.p2s_cm, s.normal, s.psnr_db, s.ssim, s.flip] {
                 assert!(v.is_finite(), "{} {method}: {s:?}", subject.name);
             }
-            // The guest wears 0.5-2 cm of clothes and up to 3 cm of hair over the body the fit recovers, and the
-            // fit's joints are within a few cm: a body prior more than 4 cm off on average has gone wrong.
-            assert!(s.chamfer_cm < 4.0, "{} {method}: Chamfer {} cm", subject.name, s.chamfer_cm);
+            // A fitted guest wears 0.5-2 cm of clothes and up to 3 cm of hair over the body the fit recovers, and
+            // the fit's joints are within a few cm: a method more than 4 cm off on average has gone wrong. The
+            // skirt adds 5-9 cm of flare and 1-2 cm of ease round the thighs that the naked body misses: 6 cm.
+            let limit = if subject.kind == "fitted" { 4.0 } else { 6.0 };
+            assert!(s.chamfer_cm < limit, "{} {method}: Chamfer {} cm", subject.name, s.chamfer_cm);
             assert!((0.0..=12.0).contains(&s.normal) && (0.0..=1.0).contains(&s.ssim) && (0.0..=1.0).contains(&s.flip));
         }
         assert!(subject.stages_ms.iter().any(|(stage, _)| stage == "body fit"));
+        // The bar: the geometry stage never scores worse than the body it started from.
+        let chamfer = |m: &str| subject.methods.iter().find(|x| x.0 == m).unwrap().1.chamfer_cm;
+        if subject.name.starts_with("sim-") {
+            assert!(
+                chamfer("pipeline") < chamfer("body prior"),
+                "{}: pipeline {} cm vs body prior {} cm",
+                subject.name,
+                chamfer("pipeline"),
+                chamfer("body prior")
+            );
+        }
         for image in [
             "input.png",
             "gt_colour.png",

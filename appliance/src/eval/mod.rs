@@ -159,8 +159,9 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         if let Some(g) = &run.clothed {
             let r = &g.report;
             eprintln!(
-                "  grid {} verts / {} tets (fine {}), steps {}+{} ({:.1}/s), {} triangles; L_sil {:.4} -> {:.4}, L_depth {:.5} -> {:.5}, IoU {:.3} -> {:.3}; {:?}",
-                r.grid_vertices, r.grid_tets, r.fine_grid_tets, r.steps_coarse, r.steps_fine, r.steps_per_second(), r.triangles,
+                "  grid {} verts / {} tets (fine {}), steps {}+{} ({:.1}/s: field {:.1} s, MT {:.1} s, render+losses {:.1} s, backward {:.1} s), {} triangles, {} gap px; L_sil {:.4} -> {:.4}, L_depth {:.5} -> {:.5}, IoU {:.3} -> {:.3}; {:?}",
+                r.grid_vertices, r.grid_tets, r.fine_grid_tets, r.steps_coarse, r.steps_fine, r.steps_per_second(),
+                r.step_seconds[0], r.step_seconds[1], r.step_seconds[2], r.step_seconds[3], r.triangles, r.gap_pixels,
                 r.start.l_sil, r.end.l_sil, r.start.l_depth, r.end.l_depth, r.start.mask_iou, r.end.mask_iou,
                 r.timings.iter().map(|(n, d)| format!("{n} {:.2}s", d.as_secs_f64())).collect::<Vec<_>>()
             );

@@ -4,10 +4,10 @@
 //!
 //! - Cleaning: the largest connected piece only (floating bits from the field go), decimated by quadric
 //!   collapses when over the triangle budget; refused unless closed and 2-manifold.
-//! - Skinning: each vertex takes the weights of its closest point on the fitted, posed body (barycentric blend
-//!   of that triangle's corners), then the weights are smoothed over the new mesh, more the farther a vertex is
-//!   from the body, so a skirt that hangs between the legs moves with both thighs instead of tearing between
-//!   them. The vertex is then un-posed into the bind pose by inverting its blended skinning matrix.
+//! - Skinning: each vertex takes a kernel average of the fitted, posed body's vertex weights, over a radius that
+//!   grows with its distance from the body (2.5 cm on the skin, up to 15 cm), then a light smoothing over the new
+//!   mesh, so a skirt that hangs between the legs moves with both thighs instead of tearing between them. The
+//!   vertex is then un-posed into the bind pose by inverting its blended skinning matrix.
 //! - UVs: until the texture stage bakes its own atlas, the closest body point's UV, so today's body texture
 //!   applies; triangles that would straddle a UV seam take all three corners from one body triangle's UV plane.
 
@@ -82,8 +82,11 @@ pub fn clean_surface(
     Ok((positions, triangles))
 }
 
-/// Smoothing passes of the transferred weights.
-const WEIGHT_SMOOTHING: usize = 12;
+/// Smoothing passes of the transferred weights over the new mesh.
+const WEIGHT_SMOOTHING: usize = 10;
+/// Radius of the weight kernel on the skin, and its cap far from it (metres).
+const KERNEL_MIN: f32 = 0.025;
+const KERNEL_MAX: f32 = 0.15;
 /// Distance from the body at which a vertex's weights are smoothed fully (metres).
 const FULL_SMOOTHING_AT: f32 = 0.05;
 /// A triangle whose transferred UVs span more than this (UV units) straddles a seam.
@@ -120,19 +123,54 @@ pub fn clothed_avatar(
             (t, barycentric(c.point, a, b, cc), c.distance)
         })
         .collect();
-    // Dense weights, then smoothing over the new mesh.
+    // Dense weights: a smooth kernel over the body vertices within a radius that grows with the distance from
+    // the body, so a vertex on the skin takes its own part's weights and one hanging between the legs averages
+    // both thighs (continuous in space: no tear between neighbouring vertices that found different closest parts).
+    let cell = 0.05f32;
+    let key = |p: Vec3| ((p.x / cell).floor() as i32, (p.y / cell).floor() as i32, (p.z / cell).floor() as i32);
+    let mut buckets: std::collections::HashMap<(i32, i32, i32), Vec<u32>> = std::collections::HashMap::new();
+    for (v, &p) in posed_body.iter().enumerate() {
+        buckets.entry(key(p)).or_default().push(v as u32);
+    }
     let mut dense = vec![0.0f32; positions.len() * bones];
-    for (v, &(t, bary, _)) in closest.iter().enumerate() {
-        for (k, &corner) in body.triangles[t as usize].iter().enumerate() {
-            let (j, w) = (body.skin_joints[corner as usize], body.skin_weights[corner as usize]);
-            for i in 0..4 {
-                dense[v * bones + j[i] as usize] += bary[k] * w[i];
+    dense.par_chunks_mut(bones).zip(positions.par_iter().zip(&closest)).for_each(|(row, (&p, &(t, bary, d)))| {
+        let radius = (1.5 * d + KERNEL_MIN).min(KERNEL_MAX);
+        let reach = (radius / cell).ceil() as i32;
+        let (cx, cy, cz) = key(p);
+        let mut total = 0.0f32;
+        for i in cx - reach..=cx + reach {
+            for j in cy - reach..=cy + reach {
+                for k in cz - reach..=cz + reach {
+                    let Some(list) = buckets.get(&(i, j, k)) else { continue };
+                    for &v in list {
+                        let r2 = posed_body[v as usize].distance_squared(p) / (radius * radius);
+                        if r2 < 1.0 {
+                            let w = (1.0 - r2) * (1.0 - r2);
+                            total += w;
+                            let (js, ws) = (body.skin_joints[v as usize], body.skin_weights[v as usize]);
+                            for q in 0..4 {
+                                row[js[q] as usize] += w * ws[q];
+                            }
+                        }
+                    }
+                }
             }
         }
-    }
+        if total > 0.0 {
+            row.iter_mut().for_each(|x| *x /= total);
+        } else {
+            // No body vertex in reach: the closest point's triangle.
+            for (c, &corner) in body.triangles[t as usize].iter().enumerate() {
+                let (js, ws) = (body.skin_joints[corner as usize], body.skin_weights[corner as usize]);
+                for q in 0..4 {
+                    row[js[q] as usize] += bary[c] * ws[q];
+                }
+            }
+        }
+    });
     let edges = EdgeTable::of(triangles).edges;
     let alpha: Vec<f32> =
-        closest.iter().map(|&(_, _, d)| 0.5 * (0.25 + 0.75 * (d / FULL_SMOOTHING_AT).min(1.0))).collect();
+        closest.iter().map(|&(_, _, d)| 0.5 * (0.2 + 0.8 * (d / FULL_SMOOTHING_AT).min(1.0))).collect();
     for _ in 0..WEIGHT_SMOOTHING {
         let mut sum = vec![0.0f32; dense.len()];
         let mut count = vec![0u32; positions.len()];

@@ -227,6 +227,10 @@ pub struct GeometryReport {
     pub l_init: f32,
     pub triangles: usize,
     pub prior_measurements: usize,
+    /// Seconds spent per part of the steps: Ψ_g forward, marching tets, render + losses, backward + Adam.
+    pub step_seconds: [f64; 4],
+    /// Mask pixels (render resolution) filled by the gap hull of the prior.
+    pub gap_pixels: usize,
     pub stopped_by_time: bool,
     pub timings: Vec<(&'static str, Duration)>,
 }
@@ -390,6 +394,32 @@ fn evaluate(field: &Field<f32>, state: &GridState, form: SdfForm) -> Evaluated {
     Evaluated { sdf, offsets, raw }
 }
 
+/// Re-evaluates Ψ_g only at the band vertices (indices into `state.active`), keeping `ev` elsewhere: between full
+/// evaluations the surface moves far less than the band, so vertices outside it keep their sign.
+fn evaluate_band(field: &Field<f32>, state: &GridState, form: SdfForm, ev: &mut Evaluated, band: &[u32], x_band: &[f32]) {
+    let raw = field.forward(x_band);
+    let no = field.outputs();
+    for (j, &k) in band.iter().enumerate() {
+        let k = k as usize;
+        let v = state.active[k] as usize;
+        let o = &raw[j * no..(j + 1) * no];
+        ev.raw[k * no..(k + 1) * no].copy_from_slice(o);
+        ev.sdf[v] = match form {
+            SdfForm::Residual => state.s_prior[v] + o[0],
+            SdfForm::Absolute => o[0],
+        };
+        if no >= 4 {
+            ev.offsets[v] = Vec3::new(o[1].tanh(), o[2].tanh(), o[3].tanh()) * state.offset_bound;
+        }
+    }
+    close_at_boundary(&mut ev.sdf, &state.boundary, 1e-4);
+}
+
+/// Steps between full evaluations of Ψ_g on the grid.
+const FULL_EVALUATION_EVERY: usize = 8;
+/// Half-width of the band (in tet-edge bounds, i.e. half edges) re-evaluated between full evaluations.
+const BAND_HALF_EDGES: f32 = 6.0;
+
 struct StepLosses {
     terms: LossTerms,
     /// ∂L/∂(mesh vertex positions), unit-normalised space.
@@ -512,6 +542,18 @@ pub fn reconstruct_geometry_guided(
     let prior_unit: Vec<Vec3> = prior.positions.iter().map(|&p| frame_unit.to_unit(p)).collect();
     let body_sdf = MeshSdf::new(&body_unit, &body.triangles)?;
     let prior_sdf = MeshSdf::new(&prior_unit, &body.triangles)?;
+    let gap = input.signals.prior_thickness.then(|| prior::GapHull::new(&view.camera, &view.mask_bool, &prior.positions, &body.triangles));
+    report.gap_pixels = gap.as_ref().map_or(0, |g| g.gap_pixels);
+    // The prior's SDF (unit space): the thickened body united with the gap hull.
+    let prior_at = |points: &[Vec3]| -> Vec<f32> {
+        let mut s = prior_sdf.signed_distances(points);
+        if let Some(g) = &gap {
+            for (s, &u) in s.iter_mut().zip(points) {
+                *s = s.min(g.signed_distance(frame_unit.to_metres(u)) * frame_unit.scale);
+            }
+        }
+        s
+    };
     let (lo, hi) = body_unit.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
     let max_thickness = prior.thickness.iter().copied().fold(0.0f32, f32::max) * frame_unit.scale;
     let h = profile.grid_spacing;
@@ -523,7 +565,7 @@ pub fn reconstruct_geometry_guided(
     let t = Instant::now();
     let (glo, ghi) = grid.vertices.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, u), p| (l.min(*p), u.max(*p)));
     let domain = Domain { lo: glo - Vec3::splat(h), inv: (ghi - glo + Vec3::splat(2.0 * h)).recip() };
-    let s_prior = prior_sdf.signed_distances(&grid.vertices);
+    let s_prior = prior_at(&grid.vertices);
     report.grid_vertices = grid.vertices.len();
     report.grid_tets = grid.tets.len();
     let mut state = grid_state(grid, s_prior, domain, profile.band_inside, 0.5 * h);
@@ -556,14 +598,29 @@ pub fn reconstruct_geometry_guided(
     let total = profile.t_coarse + profile.t_fine;
     let mut phase_start = Instant::now();
     let mut step = 0;
+    let mut cache: Option<Evaluated> = None;
+    let (mut band, mut x_band): (Vec<u32>, Vec<f32>) = (Vec::new(), Vec::new());
     while step < total {
         if step == profile.t_coarse {
             report.timings.push(("optimise coarse", phase_start.elapsed()));
             let t = Instant::now();
             // Subdivide the surface tets; new vertices ask the field (and the prior) like the old ones.
             let ev = evaluate(&field, &state, profile.sdf_form);
-            let sub = subdivide_surface_tets(&state.grid, &ev.sdf, |points| prior_sdf.signed_distances(points))?;
-            let s_prior = prior_sdf.signed_distances(&sub.grid.vertices);
+            let sub = subdivide_surface_tets(&state.grid, &ev.sdf, |points| {
+                // New midpoints: the field's value on top of the prior, as for every other vertex.
+                let base = prior_at(points);
+                let x: Vec<f32> = points.iter().flat_map(|&p| domain.x(p)).collect();
+                let raw = field.forward(&x);
+                let no = field.outputs();
+                base.iter()
+                    .enumerate()
+                    .map(|(i, &b)| match profile.sdf_form {
+                        SdfForm::Residual => b + raw[i * no],
+                        SdfForm::Absolute => raw[i * no],
+                    })
+                    .collect()
+            })?;
+            let s_prior = prior_at(&sub.grid.vertices);
             report.fine_grid_tets = sub.grid.tets.len();
             state = grid_state(sub.grid, s_prior, domain, profile.band_inside, 0.25 * h);
             mark = vec![u32::MAX; state.grid.vertices.len()];
@@ -574,12 +631,29 @@ pub fn reconstruct_geometry_guided(
             report.stopped_by_time = true;
             break;
         }
-        let ev = evaluate(&field, &state, profile.sdf_form);
+        let clock = Instant::now();
+        let refresh = cache.is_none() || step % FULL_EVALUATION_EVERY == 0 || step == profile.t_coarse;
+        if refresh {
+            let full = evaluate(&field, &state, profile.sdf_form);
+            let width = BAND_HALF_EDGES * state.offset_bound;
+            band = (0..state.active.len() as u32).filter(|&k| full.sdf[state.active[k as usize] as usize].abs() < width).collect();
+            x_band = band.iter().flat_map(|&k| state.x_active[3 * k as usize..3 * k as usize + 3].to_vec()).collect();
+            cache = Some(full);
+        } else if let Some(ev) = cache.as_mut() {
+            evaluate_band(&field, &state, profile.sdf_form, ev, &band, &x_band);
+        }
+        let ev = cache.as_ref().expect("evaluated above");
+        report.step_seconds[0] += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
         let mesh = marching_tets_with(&state.grid, &ev.sdf, Some(&ev.offsets), &mut ws)?;
+        report.step_seconds[1] += clock.elapsed().as_secs_f64();
         if mesh.is_empty() {
             return Err(Error::Invalid(format!("geometry stage: the surface vanished at step {step}")));
         }
+        let clock = Instant::now();
         let losses = step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, true)?;
+        report.step_seconds[2] += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
         if step == 0 {
             report.start = losses.terms;
         }
@@ -641,6 +715,7 @@ pub fn reconstruct_geometry_guided(
             field.backward(&x_sub, &mut tape, &d_out, &mut grads, None);
             opt.step_field(&mut field, &grads);
         }
+        report.step_seconds[3] += clock.elapsed().as_secs_f64();
         step += 1;
         if step <= profile.t_coarse {
             report.steps_coarse = step;

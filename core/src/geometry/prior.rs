@@ -157,3 +157,94 @@ fn slicer<'a>(body: &'a BodyModel, skeleton: &Skeleton, fit: &FitResult) -> impl
         bone * SLICES + (s * SLICES as f32) as usize
     }
 }
+
+/// Where the person mask holds but the thickened body does not reach between two of its parts on the same image
+/// row (a skirt or a dress between the legs, a coat between arm and torso): a hull of those pixels between the
+/// depths of the parts on either side. Its SDF is unioned with the prior's, so the garment starts filled, as a
+/// visual hull would fill it, instead of as two thick legs with a gap the silhouette can only close edge by edge.
+pub struct GapHull {
+    camera: Camera,
+    /// Per pixel: the depth range the gap is filled over (front, back); NaN outside the gap.
+    range: Vec<(f32, f32)>,
+    /// Signed distance to the gap's outline in pixels (negative inside).
+    signed_px: Vec<f32>,
+    pub gap_pixels: usize,
+}
+
+impl GapHull {
+    /// `camera` and `mask` at the stage's render resolution; `positions` the thickened body (world metres).
+    pub fn new(camera: &Camera, mask: &[bool], positions: &[Vec3], triangles: &[[u32; 3]]) -> GapHull {
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let mut front = vec![f32::INFINITY; w * h];
+        let mut back = vec![f32::NEG_INFINITY; w * h];
+        let projected: Vec<(Vec2, f32)> = positions.iter().map(|&p| camera.project(p)).collect();
+        for t in triangles {
+            let [a, b, c] = t.map(|v| projected[v as usize]);
+            if a.1 <= 0.0 || b.1 <= 0.0 || c.1 <= 0.0 {
+                continue;
+            }
+            crate::render::raster::for_each_covered_pixel([a.0, b.0, c.0], camera.width, camera.height, |x, y, wt| {
+                // Screen-space weights interpolate 1/z.
+                let inv_z = wt[0] / a.1 + wt[1] / b.1 + wt[2] / c.1;
+                let z = 1.0 / inv_z;
+                let i = y as usize * w + x as usize;
+                front[i] = front[i].min(z);
+                back[i] = back[i].max(z);
+            });
+        }
+        let mut range = vec![(f32::NAN, f32::NAN); w * h];
+        let mut gap = vec![false; w * h];
+        for y in 0..h {
+            let row = y * w;
+            // Runs of mask pixels the body does not cover, bounded on both sides by covered pixels.
+            let mut x = 0;
+            while x < w {
+                if !(mask[row + x] && front[row + x].is_infinite()) {
+                    x += 1;
+                    continue;
+                }
+                let start = x;
+                while x < w && mask[row + x] && front[row + x].is_infinite() {
+                    x += 1;
+                }
+                let (left, right) = (start.checked_sub(1), (x < w).then_some(x));
+                if let (Some(l), Some(r)) = (left, right) {
+                    if front[row + l].is_finite() && front[row + r].is_finite() {
+                        let f = front[row + l].min(front[row + r]);
+                        let b = back[row + l].max(back[row + r]);
+                        for i in start..x {
+                            range[row + i] = (f, b);
+                            gap[row + i] = true;
+                        }
+                    }
+                }
+            }
+        }
+        let outside: Vec<bool> = gap.iter().map(|&g| !g).collect();
+        let d_out = crate::matte::distance_to(&gap, camera.width, camera.height);
+        let d_in = crate::matte::distance_to(&outside, camera.width, camera.height);
+        let signed_px = d_out.iter().zip(&d_in).map(|(o, i)| if *o > 0.0 { *o } else { -*i }).collect();
+        let gap_pixels = gap.iter().filter(|&&g| g).count();
+        GapHull { camera: *camera, range, signed_px, gap_pixels }
+    }
+
+    /// Approximate signed distance (metres) of a world point to the gap hull: +inf where the gap is far.
+    pub fn signed_distance(&self, p: Vec3) -> f32 {
+        if self.gap_pixels == 0 {
+            return f32::INFINITY;
+        }
+        let (q, z) = self.camera.project(p);
+        let (x, y) = (q.x.floor() as i64, q.y.floor() as i64);
+        if z <= 0.0 || x < 0 || y < 0 || x >= self.camera.width as i64 || y >= self.camera.height as i64 {
+            return f32::INFINITY;
+        }
+        let i = y as usize * self.camera.width as usize + x as usize;
+        let lateral = self.signed_px[i] * z / self.camera.fx;
+        let (f, b) = self.range[i];
+        if f.is_nan() {
+            // Outside the gap: only its outline's distance counts, and only near it.
+            return lateral.max(0.0);
+        }
+        lateral.max(f - z).max(z - b)
+    }
+}
