@@ -1,15 +1,19 @@
 //! `lifelike`: the booth's command.
 //! - `lifelike demo`: a simulated booth session on embedded defaults.
 //! - `lifelike reconstruct PHOTO --out AVATAR.glb`: the avatar from any photo of a person.
+//!
+//! `lifelike COMMAND --help` describes each command.
 
 use lifelike_appliance::demo::{DemoOptions, run};
 use lifelike_sim::CameraModel;
+use std::ffi::OsString;
 use std::process::ExitCode;
 
 const USAGE: &str = "usage:
   lifelike demo [--seed N] [--out DIR] [--camera webcam|oak] [--texture-size N] [--render-size N]
                 [--geometry booth|paper|ci|off]
   lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
+                [--min-height M] [--max-height M]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness]
   lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
@@ -17,7 +21,13 @@ const USAGE: &str = "usage:
   lifelike config --defaults | --check FILE";
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    // Paths stay OsStrings (a file name need not be UTF-8); the other commands read their flags as text.
+    let raw: Vec<OsString> = std::env::args_os().skip(1).collect();
+    let args: Vec<String> = raw.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+    if let Some(help) = help_text(&args) {
+        println!("{help}");
+        return ExitCode::SUCCESS;
+    }
     let result = match args.first().map(String::as_str) {
         Some("demo") => parse_demo(&args[1..]).and_then(|o| run(&o)).map(|report| report.to_string()),
         Some("eval") => parse_eval(&args[1..]).and_then(|o| lifelike_appliance::eval::run(&o)).map(|run| {
@@ -30,10 +40,13 @@ fn main() -> ExitCode {
                 run.total_s
             )
         }),
-        Some("reconstruct") => parse_reconstruct(&args[1..])
-            .and_then(|(photo, out, size, geometry)| {
-                lifelike_appliance::reconstruct::run(&photo, &out, size, geometry.as_ref())
-            }),
+        Some("reconstruct") => match lifelike_appliance::reconstruct::parse_args(&raw[1..]) {
+            Ok(lifelike_appliance::reconstruct::Invocation::Help(text)) => Ok(text),
+            Ok(lifelike_appliance::reconstruct::Invocation::Run { photo, out, options }) => {
+                lifelike_appliance::reconstruct::run_with(&photo, &out, &options)
+            }
+            Err(e) => Err(e),
+        },
         Some(cmd @ ("kiosk" | "status" | "config")) => lifelike_appliance::kiosk::cli::main(cmd, &args[1..], USAGE),
         _ => {
             eprintln!("{USAGE}");
@@ -90,24 +103,33 @@ fn geometry_profile(value: Option<&String>) -> Result<Option<lifelike_core::geom
     }
 }
 
-type ReconstructArgs = (std::path::PathBuf, std::path::PathBuf, u32, Option<lifelike_core::geometry::GeometryProfile>);
+const DEMO_HELP: &str = "lifelike demo: a simulated booth session on embedded defaults, scored against the truth
 
-fn parse_reconstruct(args: &[String]) -> Result<ReconstructArgs, String> {
-    let (mut photo, mut out, mut size) = (None, None, 1024u32);
-    let mut geometry = lifelike_core::geometry::GeometryProfile::named("booth");
-    let mut it = args.iter();
-    while let Some(arg) = it.next() {
-        match arg.as_str() {
-            "--out" => out = it.next().cloned(),
-            "--texture-size" => size = number(arg, it.next())?.clamp(16, 8192) as u32,
-            "--geometry" => geometry = geometry_profile(it.next())?,
-            flag if flag.starts_with("--") => return Err(format!("unknown option {flag}\n{USAGE}")),
-            path => photo = Some(path.to_string()),
-        }
-    }
-    match (photo, out) {
-        (Some(p), Some(o)) => Ok((p.into(), o.into(), size, geometry)),
-        _ => Err(format!("reconstruct needs a photo and --out\n{USAGE}")),
+  --seed N                  the guest's seed (default 7)
+  --out DIR                 where the session's files go (default out/demo)
+  --camera webcam|oak       1280x720 webcam or 1920x1080 OAK-D-like camera with depth (default webcam)
+  --texture-size N          avatar texture size in pixels
+  --render-size N           turntable render size in pixels
+  --geometry booth|paper|ci|off   the geometry stage's profile (off: the fitted body)";
+
+const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photographed in the simulated booth, scored)
+
+  --set ci|dev              a seeded set of guests (default dev)
+  --subject FILE.glb|sim:SEED   a glTF/GLB file or a simulated guest (repeatable)
+  --profile booth|small     full-resolution frames or quarter-size ones (default booth)
+  --camera webcam|oak       the booth camera (default webcam)
+  --out DIR                 the run folder (default out/eval/SET-PROFILE)
+  --geometry booth|paper|ci|off   the geometry stage's profile
+  --no-depth, --no-thickness      switch a signal of the geometry stage off";
+
+/// `--help` / `-h` for `demo` and `eval` (`reconstruct` parses its own), `lifelike help` and `lifelike --help`.
+fn help_text(args: &[String]) -> Option<String> {
+    let wants = |rest: &[String]| rest.iter().any(|a| a == "--help" || a == "-h");
+    match args.first().map(String::as_str) {
+        Some("--help" | "-h" | "help") => Some(USAGE.to_string()),
+        Some("demo") if wants(&args[1..]) => Some(DEMO_HELP.to_string()),
+        Some("eval") if wants(&args[1..]) => Some(EVAL_HELP.to_string()),
+        _ => None,
     }
 }
 
