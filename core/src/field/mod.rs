@@ -58,6 +58,7 @@ pub trait Real:
     fn is_finite(self) -> bool;
     fn max(self, other: Self) -> Self;
     fn min(self, other: Self) -> Self;
+    fn sqrt(self) -> Self;
 }
 
 macro_rules! impl_real {
@@ -112,6 +113,10 @@ macro_rules! impl_real {
             #[inline(always)]
             fn min(self, other: Self) -> Self {
                 <$t>::min(self, other)
+            }
+            #[inline(always)]
+            fn sqrt(self) -> Self {
+                <$t>::sqrt(self)
             }
         }
     };

@@ -229,6 +229,8 @@ pub struct GeometryReport {
     pub prior_measurements: usize,
     /// Seconds spent per part of the steps: Ψ_g forward, marching tets, render + losses, backward + Adam.
     pub step_seconds: [f64; 4],
+    /// Points Ψ_g evaluated (forward only) and trained (forward + backward) over all steps.
+    pub field_points: [u64; 2],
     /// Mask pixels (render resolution) filled by the gap hull of the prior.
     pub gap_pixels: usize,
     pub stopped_by_time: bool,
@@ -635,12 +637,14 @@ pub fn reconstruct_geometry_guided(
         let refresh = cache.is_none() || step % FULL_EVALUATION_EVERY == 0 || step == profile.t_coarse;
         if refresh {
             let full = evaluate(&field, &state, profile.sdf_form);
+            report.field_points[0] += state.active.len() as u64;
             let width = BAND_HALF_EDGES * state.offset_bound;
             band = (0..state.active.len() as u32).filter(|&k| full.sdf[state.active[k as usize] as usize].abs() < width).collect();
             x_band = band.iter().flat_map(|&k| state.x_active[3 * k as usize..3 * k as usize + 3].to_vec()).collect();
             cache = Some(full);
         } else if let Some(ev) = cache.as_mut() {
             evaluate_band(&field, &state, profile.sdf_form, ev, &band, &x_band);
+            report.field_points[0] += band.len() as u64;
         }
         let ev = cache.as_ref().expect("evaluated above");
         report.step_seconds[0] += clock.elapsed().as_secs_f64();
@@ -709,6 +713,7 @@ pub fn reconstruct_geometry_guided(
                 d[b as usize] = Vec3::ZERO;
             }
         }
+        report.field_points[1] += subset.len() as u64;
         if !subset.is_empty() {
             field.forward_train(&x_sub, &mut tape);
             grads.zero();

@@ -27,27 +27,12 @@
 
 use super::raster::{NO_TRIANGLE, Rasterized, rasterize_parallel};
 use crate::camera::Camera;
-use crate::field::Real;
 use crate::{Error, Result};
 use glam::Vec3;
 use rayon::prelude::*;
 
-/// The scalar of the differentiable ops: [`Real`] plus the square root that normals need.
-pub trait Float: Real {
-    fn sqrt(self) -> Self;
-}
-impl Float for f32 {
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        f32::sqrt(self)
-    }
-}
-impl Float for f64 {
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        f64::sqrt(self)
-    }
-}
+/// The scalar of the differentiable ops: the project's one scalar trait (f32 for work, f64 for the checks).
+pub use crate::field::Real as Float;
 
 pub type V3<T> = [T; 3];
 
