@@ -109,14 +109,14 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         .map_err(|e| format!("cannot create {}: {e}", options.out_dir.display()))?;
     let split = SeamSplit::of(&body);
     let mut results = Vec::new();
-    for (k, spec) in options.subjects.iter().enumerate() {
+    for spec in &options.subjects {
         let name = spec.name();
         let dir = options.out_dir.join(&name);
         std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
         let mut config = BoothConfig::new(
             match spec {
                 SubjectSpec::Sim(seed) | SubjectSpec::SimWearing(seed, _) => *seed,
-                SubjectSpec::File(_) => 1000 + k as u64,
+                SubjectSpec::File(path) => subjects::file_seed(path),
             },
             options.camera,
         );

@@ -38,6 +38,14 @@ impl SubjectSpec {
     }
 }
 
+/// The booth seed (backdrop, camera placement, noise) of a file subject: from its file name, so a subject is
+/// photographed the same way wherever it stands in the list (FNV-1a; away from the simulated guests' seeds).
+pub fn file_seed(path: &Path) -> u64 {
+    let name = path.file_name().map_or(Vec::new(), |n| n.as_encoded_bytes().to_vec());
+    let hash = name.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    1_000_000 + hash % 1_000_000_000
+}
+
 /// The seeded sets: `ci` (2 guests, run by the tests) and `dev` (10 guests).
 pub fn subject_set(name: &str) -> Option<Vec<SubjectSpec>> {
     match name {
@@ -51,7 +59,9 @@ pub fn subject_set(name: &str) -> Option<Vec<SubjectSpec>> {
             Some(
                 (201..=210)
                     .zip(kinds)
-                    .map(|(seed, w)| if w == Fitted { SubjectSpec::Sim(seed) } else { SubjectSpec::SimWearing(seed, w) })
+                    .map(
+                        |(seed, w)| if w == Fitted { SubjectSpec::Sim(seed) } else { SubjectSpec::SimWearing(seed, w) },
+                    )
                     .collect(),
             )
         }
@@ -75,15 +85,23 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
             parent[child.index()] = Some(node.index());
         }
     }
+    // Parents before children, iteratively (a deep rig cannot overflow the stack); a node reached twice is a cycle
+    // or a node with two parents, which glTF forbids and which would make its transform ambiguous.
     let mut order = Vec::new();
-    fn walk(node: gltf::Node, order: &mut Vec<usize>) {
-        order.push(node.index());
-        for child in node.children() {
-            walk(child, order);
+    let mut seen = vec![false; local.len()];
+    let mut stack: Vec<gltf::Node> = scene.nodes().collect();
+    stack.reverse();
+    while let Some(node) = stack.pop() {
+        if std::mem::replace(&mut seen[node.index()], true) {
+            return Err(format!(
+                "{}: node {} is reached twice in the scene's node tree (a cycle, or a node with two parents)",
+                path.display(),
+                node.index()
+            ));
         }
-    }
-    for root in scene.nodes() {
-        walk(root, &mut order);
+        order.push(node.index());
+        let children: Vec<gltf::Node> = node.children().collect();
+        stack.extend(children.into_iter().rev());
     }
     let update = |local: &[Mat4], world: &mut [Mat4]| {
         for &i in &order {
@@ -119,14 +137,26 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
         let node = doc.nodes().nth(index).unwrap();
         let Some(mesh) = node.mesh() else { continue };
         // A skinned mesh is placed by its joints (rest pose: joint world transforms times inverse bind).
-        let skinning: Option<Vec<Mat4>> = node.skin().map(|skin| {
-            let ibm: Vec<Mat4> = skin
-                .reader(|b| Some(&buffers[b.index()]))
-                .read_inverse_bind_matrices()
-                .map(|it| it.map(|m| Mat4::from_cols_array_2d(&m)).collect())
-                .unwrap_or_else(|| vec![Mat4::IDENTITY; skin.joints().count()]);
-            skin.joints().zip(ibm).map(|(j, inv)| world[j.index()] * inv).collect()
-        });
+        let skinning: Option<Vec<Mat4>> = match node.skin() {
+            None => None,
+            Some(skin) => {
+                let joints = skin.joints().count();
+                let ibm: Vec<Mat4> = skin
+                    .reader(|b| Some(&buffers[b.index()]))
+                    .read_inverse_bind_matrices()
+                    .map(|it| it.map(|m| Mat4::from_cols_array_2d(&m)).collect())
+                    .unwrap_or_else(|| vec![Mat4::IDENTITY; joints]);
+                if ibm.len() != joints {
+                    return Err(format!(
+                        "{}: skin {} has {} inverse-bind matrices for {joints} joints",
+                        path.display(),
+                        skin.index(),
+                        ibm.len()
+                    ));
+                }
+                Some(skin.joints().zip(ibm).map(|(j, inv)| world[j.index()] * inv).collect())
+            }
+        };
         for primitive in mesh.primitives() {
             if primitive.mode() != gltf::mesh::Mode::Triangles {
                 continue;
@@ -134,21 +164,46 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
             let reader = primitive.reader(|b| Some(&buffers[b.index()]));
             let Some(p) = reader.read_positions() else { continue };
             let local: Vec<Vec3> = p.map(Vec3::from).collect();
+            let what = format!("{}: mesh {} primitive {}", path.display(), mesh.index(), primitive.index());
             let placed: Vec<Vec3> = match (&skinning, reader.read_joints(0), reader.read_weights(0)) {
-                (Some(matrices), Some(joints), Some(weights)) => local
-                    .iter()
-                    .zip(joints.into_u16().zip(weights.into_f32()))
-                    .map(|(v, (j, w))| {
-                        (0..4).map(|k| w[k] * (matrices[j[k] as usize] * v.extend(1.0))).sum::<Vec4>().truncate()
-                    })
-                    .collect(),
+                (Some(matrices), Some(joints), Some(weights)) => {
+                    let (joints, weights): (Vec<[u16; 4]>, Vec<[f32; 4]>) =
+                        (joints.into_u16().collect(), weights.into_f32().collect());
+                    if joints.len() != local.len() || weights.len() != local.len() {
+                        return Err(format!(
+                            "{what}: {} JOINTS_0 and {} WEIGHTS_0 values for {} positions",
+                            joints.len(),
+                            weights.len(),
+                            local.len()
+                        ));
+                    }
+                    if let Some(&bad) = joints.iter().flatten().find(|&&j| j as usize >= matrices.len()) {
+                        return Err(format!(
+                            "{what}: JOINTS_0 names joint {bad}, but its skin has {} joints",
+                            matrices.len()
+                        ));
+                    }
+                    local
+                        .iter()
+                        .zip(joints.iter().zip(&weights))
+                        .map(|(v, (j, w))| {
+                            (0..4).map(|k| w[k] * (matrices[j[k] as usize] * v.extend(1.0))).sum::<Vec4>().truncate()
+                        })
+                        .collect()
+                }
                 _ => local.iter().map(|v| world[index].transform_point3(*v)).collect(),
             };
             let base = positions.len() as u32;
             let n = placed.len();
             positions.extend(placed);
             match reader.read_tex_coords(0) {
-                Some(t) => uvs.extend(t.into_f32().map(Vec2::from)),
+                Some(t) => {
+                    let t: Vec<Vec2> = t.into_f32().map(Vec2::from).collect();
+                    if t.len() != n {
+                        return Err(format!("{what}: {} TEXCOORD_0 values for {n} positions", t.len()));
+                    }
+                    uvs.extend(t);
+                }
                 None => uvs.extend(std::iter::repeat_n(Vec2::splat(0.5), n)),
             }
             let indices: Vec<u32> = match reader.read_indices() {
@@ -168,6 +223,17 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
         return Err(format!("{}: the mesh has invalid vertices or indices", path.display()));
     }
     let (lo, hi) = positions.iter().fold((Vec3::MAX, Vec3::MIN), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    // The scoring views frame the subject by its extent; a person is metres tall, not a point or a plane.
+    let extent = hi - lo;
+    if extent.y < 0.1 || extent.x.max(extent.z) < 0.01 {
+        return Err(format!(
+            "{}: the mesh spans {:.3} x {:.3} x {:.3} m (x, y, z): not a person in metres, Y up",
+            path.display(),
+            extent.x,
+            extent.y,
+            extent.z
+        ));
+    }
     let offset = Vec3::new(-(lo.x + hi.x) / 2.0, -lo.y, -(lo.z + hi.z) / 2.0);
     positions.iter_mut().for_each(|p| *p += offset);
     let normals = vertex_normals(&positions, &triangles);
