@@ -15,7 +15,7 @@ const USAGE: &str = "usage:
   lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
                 [--min-height M] [--max-height M]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED]... [--profile booth|small] [--camera webcam|oak]
-                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness]
+                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--no-gap]
   lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
   lifelike status [--config FILE | --socket PATH]
   lifelike config --defaults | --check FILE";
@@ -120,7 +120,8 @@ const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photograp
   --camera webcam|oak       the booth camera (default webcam)
   --out DIR                 the run folder (default out/eval/SET-PROFILE)
   --geometry booth|paper|ci|off   the geometry stage's profile
-  --no-depth, --no-thickness      switch a signal of the geometry stage off";
+  --no-depth, --no-thickness, --no-gap
+                                  switch a signal of the geometry stage off";
 
 /// `--help` / `-h` for `demo` and `eval` (`reconstruct` parses its own), `lifelike help` and `lifelike --help`.
 fn help_text(args: &[String]) -> Option<String> {
@@ -178,6 +179,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--geometry" => geometry = Some(value()?),
             "--no-depth" => options.signals.depth = false,
             "--no-thickness" => options.signals.prior_thickness = false,
+            "--no-gap" => options.signals.gap_hull = false,
             other => return Err(format!("unknown option {other}\n{USAGE}")),
         }
     }

@@ -226,3 +226,90 @@ fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, Strin
     reconstruct(models(), body(), &input, &StageOptions { geometry: GeometryProfile::named("ci"), signals: Signals::default() })
         .map_err(|e| e.to_string())
 }
+
+/// A guidance that records what it is asked and answers with a fixed multiple of (image - 1/2).
+struct Recording {
+    calls: usize,
+    words: std::collections::BTreeSet<&'static str>,
+    faces: usize,
+    push: f32,
+}
+
+impl lifelike_core::guidance::Guidance for Recording {
+    fn name(&self) -> &str {
+        "recording"
+    }
+    fn is_active(&self) -> bool {
+        true
+    }
+    fn sds_gradient(
+        &mut self,
+        image: &[f32],
+        view: &lifelike_core::guidance::SampledView,
+        normals: bool,
+        _step: usize,
+    ) -> Option<Vec<f32>> {
+        assert!(normals, "the geometry stage asks about normal renders");
+        self.calls += 1;
+        self.words.insert(view.view_word());
+        self.faces += view.face as usize;
+        Some(image.iter().map(|v| self.push * (v - 0.5)).collect())
+    }
+}
+
+#[test]
+fn a_guidance_is_asked_at_every_step_from_the_papers_cameras_and_its_gradient_reaches_the_surface() {
+    let mut b = booth(101, Wardrobe::Fitted);
+    let prior_run = run(&mut b, None);
+    let camera = b.camera().clone();
+    let input = GeometryInput {
+        body: body(),
+        fit: &prior_run.prior.fit,
+        camera,
+        mask: &prior_run.prior.mask,
+        depth: None,
+        normal_cue: None,
+        signals: Signals::default(),
+    };
+    let profile = GeometryProfile { t_coarse: 12, t_fine: 0, lambda_sds: 1.0, ..GeometryProfile::ci() };
+    let mut silent = Recording { calls: 0, words: Default::default(), faces: 0, push: 0.0 };
+    let quiet = lifelike_core::geometry::reconstruct_geometry_guided(&input, &profile, &mut silent).unwrap();
+    let none = reconstruct_geometry(&input, &profile).unwrap();
+    assert_eq!(silent.calls, 12, "one L_SDS view per step");
+    assert!(silent.faces > 0 && silent.faces < 12, "body and face cameras ({} face)", silent.faces);
+    assert_eq!(quiet.positions, none.positions, "a zero L_SDS gradient changes nothing");
+    let mut pushing = Recording { calls: 0, words: Default::default(), faces: 0, push: 50.0 };
+    let pushed = lifelike_core::geometry::reconstruct_geometry_guided(&input, &profile, &mut pushing).unwrap();
+    assert_ne!(pushed.positions, none.positions, "a non-zero L_SDS gradient moves the surface");
+    println!("views asked: {:?}, {} face cameras", pushing.words, pushing.faces);
+}
+
+#[test]
+fn the_paper_profile_runs_end_to_end_on_a_shortened_schedule() {
+    let mut b = booth(101, Wardrobe::Fitted);
+    let prior_run = run(&mut b, None);
+    let camera = b.camera().clone();
+    let input = GeometryInput {
+        body: body(),
+        fit: &prior_run.prior.fit,
+        camera,
+        mask: &prior_run.prior.mask,
+        depth: None,
+        normal_cue: None,
+        signals: Signals::default(),
+    };
+    // The appendix's grid (5e-8 tets), field (16 levels to 1024, 2^19 entries), weights and Ψ_g fitted by L_init;
+    // only the step counts are cut (5000 + 5000 take hours here).
+    let profile = GeometryProfile { t_coarse: 3, t_fine: 2, init_steps: 150, ..GeometryProfile::paper() };
+    let g = reconstruct_geometry(&input, &profile).unwrap();
+    let r = &g.report;
+    println!(
+        "paper profile: grid {} tets, fine {} tets, L_init {:.2e}, {} + {} steps, {} triangles, {:?}",
+        r.grid_tets, r.fine_grid_tets, r.l_init, r.steps_coarse, r.steps_fine, r.triangles, r.timings
+    );
+    assert!(r.grid_tets > 2_000_000, "the paper's grid: {} tets", r.grid_tets);
+    assert_eq!((r.steps_coarse, r.steps_fine), (3, 2));
+    // L_init brings Ψ_g to the prior's SDF: an RMS within 1 cm (6e-3 unit-normalised) after 150 steps.
+    assert!(r.l_init.sqrt() < 6e-3, "L_init RMS {} unit", r.l_init.sqrt());
+    assert!(Topology::of(&g.triangles).is_closed_manifold());
+}

@@ -31,7 +31,7 @@ use crate::error::{Error, Result};
 use crate::field::{Adam, Field, FieldConfig, HashGridConfig, MlpConfig, Tape};
 use crate::fit::FitResult;
 use crate::frame::DepthImage;
-use crate::guidance::{Guidance, NoGuidance};
+use crate::guidance::{CameraSampler, Guidance, NoGuidance};
 use crate::matte::{PersonMask, distance_to};
 use crate::render::diff::{self, Frame, Topology, V3};
 use crate::render::raster::NO_TRIANGLE;
@@ -176,12 +176,15 @@ impl GeometryProfile {
 pub struct Signals {
     pub mask: bool,
     pub depth: bool,
+    /// The prior's garment thickness measured at the silhouette.
     pub prior_thickness: bool,
+    /// The prior's gap hull (mask pixels between two body parts filled).
+    pub gap_hull: bool,
 }
 
 impl Default for Signals {
     fn default() -> Self {
-        Signals { mask: true, depth: true, prior_thickness: true }
+        Signals { mask: true, depth: true, prior_thickness: true, gap_hull: true }
     }
 }
 
@@ -439,6 +442,7 @@ fn step_losses(
     t: usize,
     signals: Signals,
     want_grad: bool,
+    sds: Option<(&mut dyn Guidance, &mut CameraSampler)>,
 ) -> Result<StepLosses> {
     let metres: Vec<Vec3> = positions_u.iter().map(|&u| frame_unit.to_metres(u)).collect();
     let raster = diff::rasterize(&view.camera, &metres, triangles)?;
@@ -499,6 +503,29 @@ fn step_losses(
             add(&mut d_metres, &diff::vertex_normals_backward(&arrays, triangles, &g_vn), 1.0);
         }
     }
+    // L_SDS on a normal render of a sampled view (TeCH eq. 7); the guidance gives ∂L/∂image.
+    if let Some((guidance, sampler)) = sds.filter(|(g, _)| want_grad && g.is_active() && profile.lambda_sds > 0.0) {
+        let sampled = sampler.sample();
+        let raster_s = diff::rasterize(&sampled.camera, &metres, triangles)?;
+        let frame_s = Frame::new(&sampled.camera, &arrays, triangles, &raster_s)?;
+        let vn = diff::vertex_normals(&arrays, triangles);
+        let flat: Vec<f32> = vn.iter().flatten().copied().collect();
+        let world = frame_s.interpolate(&flat, 3)?;
+        let cam = diff::rotate_to_camera(&frame_s.camera, &world);
+        // The normal image as a diffusion model takes it: n/2 + 1/2 (background stays 0).
+        let image: Vec<f32> = cam
+            .chunks_exact(3)
+            .zip(&raster_s.triangle)
+            .flat_map(|(n, &t)| if t == NO_TRIANGLE { [0.0; 3] } else { [0.5 * n[0] + 0.5, 0.5 * n[1] + 0.5, 0.5 * n[2] + 0.5] })
+            .collect();
+        if let Some(g) = guidance.sds_gradient(&image, &sampled, true, t).filter(|g| g.len() == image.len()) {
+            let g: Vec<f32> = g.iter().map(|x| 0.5 * x * profile.lambda_sds).collect();
+            let g_world = diff::rotate_to_camera_backward(&frame_s.camera, &g);
+            let (g_attr, _) = frame_s.interpolate_backward(&flat, 3, &g_world)?;
+            let g_vn: Vec<V3<f32>> = g_attr.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+            add(&mut d_metres, &diff::vertex_normals_backward(&arrays, triangles, &g_vn), 1.0);
+        }
+    }
     let unit_arrays: Vec<V3<f32>> = diff::to_arrays(positions_u);
     let (lap, g_lap) = l_lap(&unit_arrays, &table.edges);
     terms.l_lap = lap;
@@ -544,7 +571,7 @@ pub fn reconstruct_geometry_guided(
     let prior_unit: Vec<Vec3> = prior.positions.iter().map(|&p| frame_unit.to_unit(p)).collect();
     let body_sdf = MeshSdf::new(&body_unit, &body.triangles)?;
     let prior_sdf = MeshSdf::new(&prior_unit, &body.triangles)?;
-    let gap = input.signals.prior_thickness.then(|| prior::GapHull::new(&view.camera, &view.mask_bool, &prior.positions, &body.triangles));
+    let gap = input.signals.gap_hull.then(|| prior::GapHull::new(&view.camera, &view.mask_bool, &prior.positions, &body.triangles));
     report.gap_pixels = gap.as_ref().map_or(0, |g| g.gap_pixels);
     // The prior's SDF (unit space): the thickened body united with the gap hull.
     let prior_at = |points: &[Vec3]| -> Vec<f32> {
@@ -586,12 +613,19 @@ pub fn reconstruct_geometry_guided(
             let init = InitConfig { steps: profile.init_steps, ..Default::default() };
             let target = InitTarget { sdf: &prior_sdf, positions: &prior_unit, triangles: &body.triangles, lo: glo, hi: ghi };
             let map = |points: &[Vec3]| points.iter().flat_map(|&p| domain.x(p)).collect();
-            report.l_init = fit_init_with(&mut field, &mut opt, &target, &init, map)?.last_mse;
+            // L_init's own optimiser at the rates the L_init bench converges with in a few hundred steps (the
+            // paper's 1e-3 needs thousands); the stage's Adam starts fresh after it.
+            let mut init_opt = Adam::for_field(&field, 2e-2, 2e-3, 0.0);
+            report.l_init = fit_init_with(&mut field, &mut init_opt, &target, &init, map)?.last_mse;
         }
     }
     report.timings.push(("L_init", t.elapsed()));
 
     let deadline = started + profile.time_budget;
+    // TeCH's virtual cameras for L_SDS, in the body's unit space.
+    let (blo, bhi) = input.fit.posed_vertices[..nb].iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
+    let head = body.bone_index("Head").map_or(bhi - Vec3::Y * 0.1, |b| input.fit.joints()[b]);
+    let mut sampler = CameraSampler::new(0.5 * (blo + bhi), head, 1.0 / frame_unit.scale, profile.render_height, 0x5d5);
     let mut ws = MtWorkspace::default();
     let mut mt_grads = MtGrads::default();
     let mut tape = Tape::default();
@@ -655,7 +689,17 @@ pub fn reconstruct_geometry_guided(
             return Err(Error::Invalid(format!("geometry stage: the surface vanished at step {step}")));
         }
         let clock = Instant::now();
-        let losses = step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, true)?;
+        let losses = step_losses(
+            profile,
+            &view,
+            &frame_unit,
+            &mesh.positions,
+            &mesh.triangles,
+            step,
+            input.signals,
+            true,
+            Some((&mut *guidance, &mut sampler)),
+        )?;
         report.step_seconds[2] += clock.elapsed().as_secs_f64();
         let clock = Instant::now();
         if step == 0 {
@@ -734,7 +778,8 @@ pub fn reconstruct_geometry_guided(
     let t = Instant::now();
     let ev = evaluate(&field, &state, profile.sdf_form);
     let mesh = marching_tets_with(&state.grid, &ev.sdf, Some(&ev.offsets), &mut ws)?;
-    let final_terms = step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, false)?;
+    let final_terms =
+        step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, false, None)?;
     report.end = final_terms.terms;
     let metres: Vec<Vec3> = mesh.positions.iter().map(|&u| frame_unit.to_metres(u)).collect();
     let (positions, triangles) = extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles)?;
