@@ -17,6 +17,7 @@ const USAGE: &str = "usage:
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--no-gap]
   lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
+                [--geometry booth|ci|off] [--controller none|hid|simulated]
   lifelike status [--config FILE | --socket PATH]
   lifelike config --defaults | --check FILE";
 

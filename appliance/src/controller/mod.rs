@@ -84,6 +84,22 @@ pub trait ControllerTransport {
     fn disconnect(&mut self);
 }
 
+/// A boxed transport is one, so the daemon can pick hidapi or the simulator from its config at run time.
+impl<T: ControllerTransport + ?Sized> ControllerTransport for Box<T> {
+    fn connect(&mut self) -> Result<bool, LinkError> {
+        (**self).connect()
+    }
+    fn send(&mut self, report: &[u8]) -> Result<(), LinkError> {
+        (**self).send(report)
+    }
+    fn receive(&mut self) -> Result<Option<Vec<u8>>, LinkError> {
+        (**self).receive()
+    }
+    fn disconnect(&mut self) {
+        (**self).disconnect()
+    }
+}
+
 /// The transport failed; the link treats every failure as an unplug and reconnects.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct LinkError(pub String);

@@ -102,15 +102,21 @@ impl SimulatedController {
         sim.raw = if closed { sim.raw | bit } else { sim.raw & !bit };
     }
 
-    /// A real press: the contact bounces as it closes, is held for `hold_ms`, and bounces as it opens.
+    /// A real press: the contact bounces as it closes, is held for `hold_ms`, and bounces as it opens. The whole
+    /// press happens under one lock, so a daemon advancing the clock from another thread cannot cut into a bounce.
     pub fn press(&self, button: usize, hold_ms: u32) {
+        let mut sim = self.lock();
+        let bit = 1u8 << button;
+        let set = |sim: &mut Sim, closed: bool| sim.raw = if closed { sim.raw | bit } else { sim.raw & !bit };
         for (closing, settle) in [(true, hold_ms), (false, 0)] {
             for k in 0..BOUNCE_MS {
-                self.set_button(button, (k % 2 == 0) == closing);
-                self.advance(1);
+                set(&mut sim, (k % 2 == 0) == closing);
+                sim.step();
             }
-            self.set_button(button, closing);
-            self.advance(settle);
+            set(&mut sim, closing);
+            for _ in 0..settle {
+                sim.step();
+            }
         }
     }
 

@@ -183,6 +183,14 @@ pub struct OperatorStatus {
     pub failures: u64,
     pub retakes: u64,
     pub walk_aways: u64,
+    /// Avatars written with the geometry stage's clothed surface, and with the body prior (stage off or failed).
+    #[serde(default)]
+    pub clothed_avatars: u64,
+    #[serde(default)]
+    pub body_prior_avatars: u64,
+    /// The current (or last) visit's avatar: "clothed (...)" or "body prior (reason)".
+    #[serde(default)]
+    pub avatar: Option<String>,
     pub spool_files: u64,
     pub spool_bytes: u64,
     /// The stick's folder and free bytes, when one is there.

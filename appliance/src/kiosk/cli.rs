@@ -1,7 +1,7 @@
 //! The command lines of `lifelike kiosk`, `lifelike status` and `lifelike config`.
 
 use super::api::{Body, Command};
-use super::config::{Config, DEFAULTS, Profile};
+use super::config::{Config, ControllerKind, DEFAULTS, Geometry, Profile};
 use super::{KioskOptions, guest::Client};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -12,12 +12,15 @@ pub fn main(command: &str, args: &[String], usage: &str) -> Result<String, Strin
     let (mut camera, mut profile, mut auto_guests, mut dir, mut summary, mut socket) =
         (None, None, None, None, None, None);
     let (mut defaults, mut check) = (false, None);
+    let (mut geometry, mut controller) = (None, None);
     while let Some(flag) = it.next() {
         let mut value = || it.next().cloned().ok_or_else(|| format!("{flag} needs a value\n{usage}"));
         match (command, flag.as_str()) {
             ("kiosk" | "status", "--config") => config_file = Some(PathBuf::from(value()?)),
             ("kiosk", "--camera") => camera = Some(value()?),
             ("kiosk", "--profile") => profile = Some(value()?),
+            ("kiosk", "--geometry") => geometry = Some(value()?),
+            ("kiosk", "--controller") => controller = Some(value()?),
             ("kiosk", "--auto-guests") => {
                 let v = value()?;
                 auto_guests = Some(v.parse::<u64>().map_err(|_| format!("--auto-guests: `{v}` is not a number"))?)
@@ -60,6 +63,17 @@ pub fn main(command: &str, args: &[String], usage: &str) -> Result<String, Strin
                 Some("booth") => config = config.with_profile(Profile::Booth),
                 Some(other) => return Err(format!("--profile {other}: expected booth or small")),
             }
+            if let Some(g) = geometry {
+                let g = Geometry::parse(&g).ok_or_else(|| format!("--geometry {g}: expected booth, ci or off"))?;
+                config.geometry_setting = Some(g);
+            }
+            config.controller = match controller.as_deref() {
+                None => config.controller,
+                Some("none") => ControllerKind::None,
+                Some("hid") => ControllerKind::Hid,
+                Some("simulated") => ControllerKind::Simulated,
+                Some(other) => return Err(format!("--controller {other}: expected none, hid or simulated")),
+            };
             // The automatic guest runs in a sandbox folder unless told otherwise: its stick and spool are scratch.
             let dir = dir.or_else(|| auto_guests.map(|_| PathBuf::from("out/kiosk")));
             if let Some(d) = &dir {
@@ -68,7 +82,7 @@ pub fn main(command: &str, args: &[String], usage: &str) -> Result<String, Strin
             }
             let summary =
                 summary.or_else(|| dir.as_ref().filter(|_| auto_guests.is_some()).map(|d| d.join("summary.json")));
-            super::run(KioskOptions { config, auto_guests, summary })
+            super::run(KioskOptions { config, auto_guests, summary, controller: None })
         }
     }
 }

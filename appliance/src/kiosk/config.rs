@@ -24,6 +24,17 @@ seed = 1
 profile = "booth"
 # Avatar texture size in pixels (16-8192); 0 means the profile's.
 texture_size = 0
+# TeCH's geometry stage (the clothed surface): "booth", "ci" (coarser and shorter, for tests) or "off" (the fitted
+# body with the photo painted on). Unless a file sets it, profile "small" runs "off": the stage takes about 30 s per
+# guest in a release build (minutes in a debug one), too long for the tests and the 200-guest soak.
+geometry = "booth"
+
+[controller]
+# The button-and-light controller: "none", "hid" (USB HID by vendor and product id; a missing one is only a
+# warning, the touchscreen works alone) or "simulated" (the firmware's logic inside the daemon: demos, tests).
+kind = "none"
+# How often the daemon polls it, in milliseconds (10-50): fast enough that a press feels immediate.
+poll_ms = 20
 
 [timeouts]
 # Seconds each state waits before it gives up: a guest who stops answering has walked away.
@@ -74,6 +85,43 @@ pub enum Profile {
     Small,
 }
 
+/// The geometry stage's setting (`reconstruction.geometry`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Geometry {
+    Booth,
+    Ci,
+    Off,
+}
+
+impl Geometry {
+    pub fn name(self) -> &'static str {
+        match self {
+            Geometry::Booth => "booth",
+            Geometry::Ci => "ci",
+            Geometry::Off => "off",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Geometry> {
+        [Geometry::Booth, Geometry::Ci, Geometry::Off].into_iter().find(|g| g.name() == name)
+    }
+
+    /// The core's profile; None: the body prior only.
+    pub fn profile(self) -> Option<lifelike_core::geometry::GeometryProfile> {
+        match self {
+            Geometry::Off => None,
+            g => lifelike_core::geometry::GeometryProfile::named(g.name()),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControllerKind {
+    None,
+    Hid,
+    Simulated,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
     pub camera: CameraSource,
@@ -82,6 +130,10 @@ pub struct Config {
     pub seed: u64,
     pub profile: Profile,
     pub texture_size: u32,
+    /// The geometry stage as the file set it; None: the profile's (see [`Config::geometry`]).
+    pub geometry_setting: Option<Geometry>,
+    pub controller: ControllerKind,
+    pub controller_poll: Duration,
     pub timeouts: Timeouts,
     pub countdown_seconds: u32,
     pub spool: PathBuf,
@@ -95,7 +147,8 @@ pub struct Config {
 
 impl Default for Config {
     fn default() -> Self {
-        Config::parse(DEFAULTS, Path::new("<defaults>")).expect("the default configuration is valid")
+        // An empty file: every value is the default, and none counts as set (the profile picks the geometry).
+        Config::parse("", Path::new("<defaults>")).expect("the default configuration is valid")
     }
 }
 
@@ -259,6 +312,38 @@ impl Config {
             t if t < 16 => return Err(r.err("reconstruction", "texture_size", "expected 0 or 16..=8192")),
             t => Some(t as u32),
         };
+        let geometry_setting = match r.value("reconstruction", "geometry") {
+            (Value::String(s), given) => match Geometry::parse(&s) {
+                Some(g) => given.then_some(g),
+                None => {
+                    return Err(r.err(
+                        "reconstruction",
+                        "geometry",
+                        &format!("\"{s}\": expected \"booth\", \"ci\" or \"off\""),
+                    ));
+                }
+            },
+            (other, _) => {
+                return Err(r.err(
+                    "reconstruction",
+                    "geometry",
+                    &format!("expected a string, found {}", other.type_str()),
+                ));
+            }
+        };
+        let controller = match r.string("controller", "kind")?.as_str() {
+            "none" => ControllerKind::None,
+            "hid" => ControllerKind::Hid,
+            "simulated" => ControllerKind::Simulated,
+            other => {
+                return Err(r.err(
+                    "controller",
+                    "kind",
+                    &format!("\"{other}\": expected \"none\", \"hid\" or \"simulated\""),
+                ));
+            }
+        };
+        let controller_poll = Duration::from_millis(r.integer("controller", "poll_ms", 10, 50)? as u64);
         let t = |key| r.seconds("timeouts", key, 0.01, 86_400.0);
         let timeouts = Timeouts {
             consent: t("consent")?,
@@ -286,6 +371,9 @@ impl Config {
             seed,
             profile,
             texture_size: texture_size.unwrap_or(default_texture),
+            geometry_setting,
+            controller,
+            controller_poll,
             timeouts,
             countdown_seconds,
             spool: r.path("spool", "path", false)?.expect("not empty"),
@@ -307,6 +395,15 @@ impl Config {
             (Profile::Small, true) => (Some((960, 540)), 256),
         };
         self
+    }
+
+    /// The geometry stage this booth runs: the file's setting, else "booth" for the booth profile and "off" for
+    /// the small one (the stage's ~30 s per guest would dominate the tests and the soak).
+    pub fn geometry(&self) -> Geometry {
+        self.geometry_setting.unwrap_or(match self.profile {
+            Profile::Booth => Geometry::Booth,
+            Profile::Small => Geometry::Off,
+        })
     }
 
     /// A configuration with every path under one folder (the automatic guest's sandbox, tests).
@@ -347,5 +444,27 @@ mod tests {
         assert!(e.starts_with("k.toml: "), "{e}");
         let e = Config::parse("[cameras]\nx = 1\n", Path::new("k.toml")).unwrap_err();
         assert!(e.contains("k.toml:1: unknown section `[cameras]`"), "{e}");
+    }
+
+    #[test]
+    fn geometry_follows_the_profile_unless_set_and_the_controller_is_checked() {
+        assert_eq!(Config::default().geometry(), Geometry::Booth);
+        assert_eq!(Config::default().with_profile(Profile::Small).geometry(), Geometry::Off);
+        let small = Config::parse("[reconstruction]\nprofile = \"small\"\n", Path::new("k.toml")).unwrap();
+        assert_eq!(small.geometry(), Geometry::Off);
+        let set = Config::parse("[reconstruction]\ngeometry = \"ci\"\n", Path::new("k.toml")).unwrap();
+        assert_eq!(set.clone().with_profile(Profile::Small).geometry(), Geometry::Ci);
+        // The printed defaults set every key, geometry included: a copy of them keeps "booth" on any profile.
+        let copied = Config::parse(DEFAULTS, Path::new("k.toml")).unwrap().with_profile(Profile::Small);
+        assert_eq!(copied.geometry(), Geometry::Booth);
+        let e = Config::parse("[reconstruction]\ngeometry = \"paper2\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:2: `reconstruction.geometry`: \"paper2\""), "{e}");
+        assert_eq!(Config::default().controller, ControllerKind::None);
+        let c = Config::parse("[controller]\nkind = \"simulated\"\npoll_ms = 10\n", Path::new("k.toml")).unwrap();
+        assert_eq!((c.controller, c.controller_poll), (ControllerKind::Simulated, Duration::from_millis(10)));
+        let e = Config::parse("[controller]\nkind = \"usb\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:2: `controller.kind`"), "{e}");
+        let e = Config::parse("[controller]\n\npoll_ms = 100\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:3: `controller.poll_ms`: 100 is outside 10..=50"), "{e}");
     }
 }

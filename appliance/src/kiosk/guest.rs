@@ -1,6 +1,7 @@
 //! The automatic guest (`lifelike kiosk --auto-guests N`): a client of the same API the UI uses. Each guest
 //! starts, consents, waits for the pose guide, captures, waits for the avatar, exports it and checks the file on
-//! the stick; the summary has per guest the outcome, the time spent in each state, RSS and open descriptors.
+//! the stick; the summary has per guest the outcome, the time spent in each state, which avatar was written, RSS
+//! and open descriptors, and (with `GLTF_VALIDATOR_MODULE` set) what the Khronos glTF-Validator found in the file.
 
 use super::api::{Body, Command, Message, Request, State, parse_message};
 use std::io::{BufRead, BufReader, Write};
@@ -115,6 +116,8 @@ pub fn run(
     let mut rss_at = serde_json::Map::new();
     let fds_start = super::open_fds();
     let mut failures = 0;
+    let validator = if real_avatars { super::gltf_validator::module_from_env() } else { None };
+    let (mut validator_errors, mut validator_warnings, mut validator_runs) = (0u64, 0u64, 0u64);
     for guest in 1..=guests {
         c.wait_state(long, |s| *s == State::Attract)?;
         let mut times = serde_json::Map::new();
@@ -139,7 +142,7 @@ pub fn run(
         })?;
         let pose_ready = matches!(s, State::LivePreview { guide: Some(g) } if g.ready());
         lap("live_preview", &mut times);
-        let outcome = (|| -> Result<(String, u64), String> {
+        let outcome = (|| -> Result<(String, u64, Option<String>), String> {
             c.command(Command::Capture, long)?;
             c.wait_state(long, |s| matches!(s, State::Capture))?;
             lap("countdown", &mut times);
@@ -148,18 +151,46 @@ pub fn run(
             let (_, s) = c.wait_state(long, |s| !matches!(s, State::Processing { .. }))?;
             lap("processing", &mut times);
             let State::Preview { glb_bytes } = s else { return Err(format!("after processing: {}", s.name())) };
+            let avatar = match c.command(Command::Status, long)? {
+                Some(Body::Status { status, .. }) => status.avatar,
+                _ => None,
+            };
             c.command(Command::Export, long)?;
             let (_, s) = c.wait_state(long, |s| !matches!(s, State::Export))?;
             lap("export", &mut times);
             let State::Done { file, .. } = s else { return Err(format!("after export: {}", s.name())) };
             c.command(Command::Dismiss, long)?;
-            Ok((file, glb_bytes))
+            Ok((file, glb_bytes, avatar))
         })();
         let row = match outcome {
-            Ok((file, glb_bytes)) => {
+            Ok((file, glb_bytes, avatar)) => {
                 let bytes =
                     stick.map(|d| std::fs::read(d.join(&file))).transpose().map_err(|e| format!("{file}: {e}"))?;
-                let validated = bytes.as_deref().map(|b| if real_avatars { validate_glb(b) } else { Ok(()) });
+                let mut validated = bytes.as_deref().map(|b| if real_avatars { validate_glb(b) } else { Ok(()) });
+                // The Khronos validator on the file as it is on the stick; its errors fail the guest, warnings
+                // are counted (the soak asserts none of either).
+                let khronos = match (&validator, stick) {
+                    (Some(module), Some(d)) => {
+                        let findings = super::gltf_validator::validate(module, &d.join(&file));
+                        match &findings {
+                            Ok(f) => {
+                                validator_runs += 1;
+                                validator_errors += f.errors;
+                                validator_warnings += f.warnings;
+                                if f.errors > 0 && matches!(validated, Some(Ok(()))) {
+                                    validated = Some(Err(format!("glTF-Validator: {}", f.messages.join("; "))));
+                                }
+                            }
+                            Err(e) => validated = Some(Err(e.clone())),
+                        }
+                        match findings {
+                            Ok(f) => serde_json::json!({"errors": f.errors, "warnings": f.warnings, "infos": f.infos,
+                                "hints": f.hints, "messages": f.messages}),
+                            Err(e) => serde_json::json!({"failed": e}),
+                        }
+                    }
+                    _ => serde_json::Value::Null,
+                };
                 if !matches!(validated, Some(Ok(()))) {
                     failures += 1;
                 }
@@ -169,7 +200,8 @@ pub fn run(
                 serde_json::json!({
                     "guest": guest, "session": session, "outcome": "exported", "file": file, "glb_bytes": glb_bytes,
                     "glb_valid": matches!(validated, Some(Ok(()))),
-                    "glb_error": validated.and_then(|v| v.err()), "pose_ready": pose_ready,
+                    "glb_error": validated.and_then(|v| v.err()), "pose_ready": pose_ready, "avatar": avatar,
+                    "validator": khronos,
                     "ms": times, "rss_kb": super::rss_kb(), "open_fds": super::open_fds(),
                 })
             }
@@ -206,6 +238,13 @@ pub fn run(
     if let (Some(a), Some(b)) = (rss(20), rss(guests)) {
         report += &format!("RSS change from guest 20 to {guests}: {:+.1}%\n", 100.0 * (b as f64 - a as f64) / a as f64);
     }
+    report += &match &validator {
+        Some(_) => format!(
+            "glTF-Validator: {validator_runs} files, {validator_errors} errors, {validator_warnings} warnings\n"
+        ),
+        None => "glTF-Validator: not run (GLTF_VALIDATOR_MODULE is not set)\n".into(),
+    };
+    report += &format!("avatars: {} clothed, {} body prior\n", status.clothed_avatars, status.body_prior_avatars);
     report += &format!(
         "open fds: {fds_start} at the start, {fds_end} at the end; spool: {} folders, {} files, {} bytes left",
         spool_left, status.spool_files, status.spool_bytes
@@ -214,6 +253,9 @@ pub fn run(
         "guests": rows, "failures": failures, "rss_kb_at": rss_at, "open_fds_start": fds_start,
         "open_fds_end": fds_end, "spool_folders_left": spool_left, "spool_files_left": status.spool_files,
         "spool_bytes_left": status.spool_bytes, "exports": status.exports,
+        "clothed_avatars": status.clothed_avatars, "body_prior_avatars": status.body_prior_avatars,
+        "validator": validator.as_ref().map(|_| serde_json::json!({"files": validator_runs,
+            "errors": validator_errors, "warnings": validator_warnings})),
     });
     Ok(Summary { json, report, failures })
 }

@@ -3,6 +3,7 @@
 //! The daemon commits a state change here before it tells anyone about it, so the journal always knows at least
 //! what the guest was told.
 
+use lifelike_core::pipeline::AvatarKind;
 use rusqlite::{Connection, OptionalExtension, params};
 use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -34,6 +35,10 @@ pub struct SessionRow {
     pub glb_sha256: Option<String>,
     pub glb_bytes: Option<u64>,
     pub export: ExportState,
+    /// `clothed` or `body_prior` once the avatar was written.
+    pub avatar_kind: Option<String>,
+    /// Why the body prior was written instead of the clothed surface.
+    pub avatar_reason: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -64,7 +69,9 @@ CREATE TABLE IF NOT EXISTS sessions (
     glb_bytes INTEGER,
     export_state TEXT,
     export_file TEXT,
-    export_sha256 TEXT
+    export_sha256 TEXT,
+    avatar_kind TEXT,
+    avatar_reason TEXT
 );
 CREATE TABLE IF NOT EXISTS transitions (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -100,6 +107,19 @@ impl Journal {
         db.execute_batch("PRAGMA synchronous=FULL; PRAGMA foreign_keys=ON;").map_err(sql)?;
         db.busy_timeout(std::time::Duration::from_secs(5)).map_err(sql)?;
         db.execute_batch(SCHEMA).map_err(sql)?;
+        // Journals written before the avatar kind was recorded gain its columns (empty for their old sessions).
+        let has_kind: bool = db
+            .query_row("SELECT COUNT(*) FROM pragma_table_info('sessions') WHERE name = 'avatar_kind'", [], |r| {
+                r.get::<_, i64>(0)
+            })
+            .map_err(sql)?
+            > 0;
+        if !has_kind {
+            db.execute_batch(
+                "ALTER TABLE sessions ADD COLUMN avatar_kind TEXT; ALTER TABLE sessions ADD COLUMN avatar_reason TEXT;",
+            )
+            .map_err(sql)?;
+        }
         Ok(Journal { db })
     }
 
@@ -163,14 +183,20 @@ impl Journal {
         Ok(())
     }
 
-    pub fn set_glb(&mut self, session: u64, sha256: &str, bytes: u64) -> Result<(), String> {
-        self.db
-            .execute(
-                "UPDATE sessions SET glb_sha256 = ?1, glb_bytes = ?2 WHERE id = ?3",
-                params![sha256, bytes as i64, session as i64],
-            )
-            .map_err(sql)?;
-        Ok(())
+    /// The avatar is in the spool: its hash and size, and which kind it is (`pipeline::AvatarKind`), counted.
+    pub fn set_glb(&mut self, session: u64, sha256: &str, bytes: u64, kind: &AvatarKind) -> Result<(), String> {
+        let (name, reason, counter) = match kind {
+            AvatarKind::Clothed => ("clothed", None, "clothed_avatars"),
+            AvatarKind::BodyPrior { reason } => ("body_prior", Some(reason.as_str()), "body_prior_avatars"),
+        };
+        let tx = self.db.transaction().map_err(sql)?;
+        tx.execute(
+            "UPDATE sessions SET glb_sha256 = ?1, glb_bytes = ?2, avatar_kind = ?3, avatar_reason = ?4 WHERE id = ?5",
+            params![sha256, bytes as i64, name, reason, session as i64],
+        )
+        .map_err(sql)?;
+        bump(&tx, counter, 1)?;
+        tx.commit().map_err(sql)
     }
 
     pub fn files_removed(&mut self, session: u64, place: &str) -> Result<(), String> {
@@ -264,8 +290,8 @@ impl Journal {
         let mut q = self
             .db
             .prepare(&format!(
-                "SELECT id, state, outcome, glb_sha256, glb_bytes, export_state, export_file, export_sha256
-                 FROM sessions WHERE {condition} ORDER BY id"
+                "SELECT id, state, outcome, glb_sha256, glb_bytes, export_state, export_file, export_sha256,
+                 avatar_kind, avatar_reason FROM sessions WHERE {condition} ORDER BY id"
             ))
             .map_err(sql)?;
         let rows = q
@@ -282,6 +308,8 @@ impl Journal {
                     glb_sha256: r.get(3)?,
                     glb_bytes: r.get::<_, Option<i64>>(4)?.map(|b| b as u64),
                     export,
+                    avatar_kind: r.get(8)?,
+                    avatar_reason: r.get(9)?,
                 })
             })
             .map_err(sql)?;

@@ -161,6 +161,8 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
             to(S::Countdown { seconds_left: seconds_left - 1 }, vec![])
         }
         (S::Countdown { .. }, E::Timeout) => to(S::Capture, vec![Capture]),
+        // Capture during the countdown (the controller's button): the photo now, the rest of the countdown skipped.
+        (S::Countdown { .. }, E::Capture) => to(S::Capture, vec![Capture]),
 
         (S::Capture, E::Captured) => {
             to(S::Processing { stage: "starting".into(), progress: 0.0, eta_ms: 0 }, vec![Reconstruct])

@@ -3,13 +3,16 @@
 //! ([`export`]), configured by one TOML file ([`config`]), and driven through a local Unix-socket API ([`api`],
 //! [`server`]) by the UI or the automatic guest ([`guest`]).
 //!
-//! Threads: the main loop owns the state, the journal and the spool; one worker owns the camera and the
-//! reconstruction (it may block for seconds); the server has a reader and a writer per client.
+//! Threads: the main loop owns the state, the journal, the spool and the button controller ([`buttons`], polled
+//! between inputs); one worker owns the camera and the reconstruction (it may block for seconds); the server has a
+//! reader and a writer per client.
 
 pub mod api;
+pub mod buttons;
 pub mod cli;
 pub mod config;
 pub mod export;
+pub mod gltf_validator;
 pub mod guest;
 pub mod journal;
 pub mod machine;
@@ -17,11 +20,14 @@ pub mod pipeline;
 pub mod server;
 pub mod spool;
 
+use crate::controller::sim::SimulatedController;
 use crate::storage::write_atomically;
 use api::{Body, Command, ErrorCause, Message, OperatorStatus, State};
+use buttons::Buttons;
 use config::Config;
 use export::sha256_hex;
 use journal::{ExportState, FileRow, Journal};
+use lifelike_core::pipeline::AvatarKind;
 use machine::{Effect, Event, Outcome, in_session, timeout, transition};
 use pipeline::{Booth, Capture, Pipeline};
 use std::path::{Path, PathBuf};
@@ -107,7 +113,7 @@ pub enum WorkerResult {
     Event(Event),
     Frame { width: u32, height: u32, jpeg: Vec<u8> },
     Files(Vec<FileRow>),
-    Glb { sha256: String, bytes: u64, stage_ms: Vec<(String, f64)> },
+    Glb { sha256: String, bytes: u64, kind: AvatarKind, stage_ms: Vec<(String, f64)> },
     StickFile { path: String, sha256: String, bytes: u64 },
 }
 
@@ -152,6 +158,10 @@ pub struct Kiosk {
     /// Mean reconstruction time so far, for the ETA.
     mean_processing_ms: f64,
     processed: u64,
+    /// The button-and-light controller, when the config names one.
+    buttons: Option<Buttons>,
+    /// Which avatar the current (or last) visit got, for the operator's status.
+    last_avatar: Option<AvatarKind>,
 }
 
 fn log(message: &str) {
@@ -160,7 +170,13 @@ fn log(message: &str) {
 
 impl Kiosk {
     /// Opens the journal and spool, recovers from an earlier stop, and starts the worker.
-    pub fn new(config: Config, parts: PartsFactory, faults: Arc<Faults>) -> Result<Kiosk, String> {
+    /// `sim`: the simulated controller to use when the config says `controller.kind = "simulated"`.
+    pub fn new(
+        config: Config,
+        parts: PartsFactory,
+        faults: Arc<Faults>,
+        sim: Option<SimulatedController>,
+    ) -> Result<Kiosk, String> {
         let journal = Journal::open(&config.journal)?;
         let spool = spool::Spool::open(&config.spool)?;
         let (input_tx, inputs) = std::sync::mpsc::channel();
@@ -182,6 +198,7 @@ impl Kiosk {
             })
             .map_err(|e| format!("cannot start the worker: {e}"))?;
         ready_rx.recv().map_err(|_| "the worker stopped while starting".to_string())??;
+        let buttons = Buttons::from_config(config.controller, config.controller_poll, sim);
         let mut kiosk = Kiosk {
             config,
             journal,
@@ -201,8 +218,14 @@ impl Kiosk {
             stage_started: Instant::now(),
             mean_processing_ms: 0.0,
             processed: 0,
+            buttons,
+            last_avatar: None,
         };
         kiosk.recover()?;
+        let state = kiosk.state.clone();
+        if let Some(b) = &mut kiosk.buttons {
+            b.show(&state);
+        }
         Ok(kiosk)
     }
 
@@ -350,6 +373,9 @@ impl Kiosk {
         for effect in t.effects {
             self.apply(effect)?;
         }
+        if let Some(b) = &mut self.buttons {
+            b.show(&self.state);
+        }
         if let Some(bar) = &self.progress_bar {
             match &self.state {
                 State::Processing { stage, progress, .. } => {
@@ -437,6 +463,9 @@ impl Kiosk {
             failures: self.journal.counter("failures")?,
             retakes: self.journal.counter("retakes")?,
             walk_aways: self.journal.counter("walk_aways")?,
+            clothed_avatars: self.journal.counter("clothed_avatars")?,
+            body_prior_avatars: self.journal.counter("body_prior_avatars")?,
+            avatar: self.last_avatar.as_ref().map(|k| k.to_string()),
             spool_files,
             spool_bytes,
             stick,
@@ -518,9 +547,13 @@ impl Kiosk {
                     self.journal.record_file(&row)?;
                 }
             }
-            WorkerResult::Glb { sha256, bytes, stage_ms } => {
+            WorkerResult::Glb { sha256, bytes, kind, stage_ms } => {
                 self.faults.step();
-                self.journal.set_glb(session, &sha256, bytes)?;
+                self.journal.set_glb(session, &sha256, bytes, &kind)?;
+                if let AvatarKind::BodyPrior { reason } = &kind {
+                    log(&format!("visit {session}: body-prior avatar ({reason})"));
+                }
+                self.last_avatar = Some(kind);
                 for (stage, ms) in stage_ms {
                     self.journal.stage_time(session, &stage, ms)?;
                 }
@@ -535,10 +568,33 @@ impl Kiosk {
         Ok(())
     }
 
+    /// Polls the controller if due and carries out what its buttons asked, as the same commands over the API would.
+    fn poll_buttons(&mut self) -> Result<(), String> {
+        let Some(b) = &mut self.buttons else { return Ok(()) };
+        let (commands, notices) = b.poll();
+        for n in notices {
+            log(&n.to_string());
+        }
+        for command in commands {
+            let events = buttons::events_for(command, &self.state);
+            if events.is_empty() {
+                log(&format!("button {command:?} means nothing in state {}", self.state.name()));
+            }
+            for event in events {
+                if !self.fire(event)? {
+                    break;
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The main loop, until [`Input::Shutdown`].
     pub fn run(&mut self) -> Result<(), String> {
         loop {
+            self.poll_buttons()?;
             let wait = self.timeout_left();
+            let wait = self.buttons.as_ref().map_or(wait, |b| wait.min(b.due_in()));
             match self.inputs.recv_timeout(wait) {
                 Ok(Input::Connected { client, tx }) => {
                     let _ = tx.try_send(Some(self.state_message()));
@@ -548,6 +604,8 @@ impl Kiosk {
                 Ok(Input::Command { client, id, command }) => self.command(client, id, command)?,
                 Ok(Input::Worker { session, result }) => self.worker_result(session, result)?,
                 Ok(Input::Shutdown) => break,
+                // Woken to poll the controller: the state's own timeout has not run out yet.
+                Err(RecvTimeoutError::Timeout) if !self.timeout_left().is_zero() => {}
                 Err(RecvTimeoutError::Timeout) => {
                     if let State::Error { cause: ErrorCause::CameraLost, .. } = self.state {
                         let _ = self.jobs.send(Job::ProbeCamera);
@@ -713,18 +771,19 @@ fn worker(
                 stage_ms.push((last.0.clone(), last.1.elapsed().as_secs_f64() * 1e3));
                 stage_ms.retain(|s| s.0 != "start");
                 stage_ms.push(("processing".into(), t.elapsed().as_secs_f64() * 1e3));
-                let written = result.and_then(|glb| {
+                let written = result.and_then(|avatar| {
                     let path = dir.join(GLB_NAME);
                     faults.step();
-                    write_atomically(&path, &glb).map_err(|e| format!("spool {}: {e}", path.display()))?;
-                    Ok((path, glb))
+                    write_atomically(&path, &avatar.glb).map_err(|e| format!("spool {}: {e}", path.display()))?;
+                    Ok((path, avatar))
                 });
                 match written {
-                    Ok((path, glb)) => {
-                        let row = file_row(session, &path, &glb);
+                    Ok((path, avatar)) => {
+                        let row = file_row(session, &path, &avatar.glb);
                         send(session, WorkerResult::Files(vec![row.clone()]));
-                        send(session, WorkerResult::Glb { sha256: row.sha256, bytes: row.bytes, stage_ms });
-                        event(session, Event::Reconstructed { glb_bytes: row.bytes });
+                        let (sha256, bytes, kind) = (row.sha256, row.bytes, avatar.kind);
+                        send(session, WorkerResult::Glb { sha256, bytes, kind, stage_ms });
+                        event(session, Event::Reconstructed { glb_bytes: bytes });
                     }
                     Err(e) => event(session, Event::ReconstructionFailed(e)),
                 }
@@ -772,6 +831,9 @@ pub struct KioskOptions {
     pub config: Config,
     pub auto_guests: Option<u64>,
     pub summary: Option<PathBuf>,
+    /// The simulated controller to run when the config says `controller.kind = "simulated"` (a test keeps a clone
+    /// to press its button); None: a fresh one.
+    pub controller: Option<SimulatedController>,
 }
 
 pub fn run(options: KioskOptions) -> Result<String, String> {
@@ -792,7 +854,7 @@ pub fn serve(
     // A full stick (or a file-size limit) must be an error from write(), not a signal that kills the booth.
     // SAFETY: setting a signal's disposition to ignore has no preconditions.
     unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
-    let mut kiosk = Kiosk::new(config.clone(), parts, faults)?;
+    let mut kiosk = Kiosk::new(config.clone(), parts, faults, options.controller.clone())?;
     let server = server::Server::bind(&config.socket, config.group.as_deref(), kiosk.sender())?;
     log(&format!("listening on {}", config.socket.display()));
     // Tell systemd (Type=notify) that the socket is there; outside systemd this does nothing.

@@ -1,16 +1,19 @@
 //! What the daemon needs from the booth's hardware and the reconstruction, behind two traits so tests and later
 //! stages swap in without touching the daemon: [`Booth`] (a `FrameSource` and its calibration) and [`Pipeline`]
-//! (the pose guide and the reconstruction). [`BodyPriorPipeline::reconstruct`] is the one place that calls the
-//! core's reconstruction; a geometry stage replaces that body.
+//! (the pose guide and the reconstruction). [`BoothPipeline::reconstruct`] is the one place that calls the
+//! core's reconstruction (`lifelike_core::pipeline::reconstruct`: body prior, then the geometry stage, falling
+//! back to the body prior with the reason).
 
 use super::api::{Distance, PoseGuide};
 use super::config::{CameraSource, Config};
 use glam::Affine3A;
 use lifelike_core::body::BodyModel;
-use lifelike_core::body_prior::{BodyPriorInput, reconstruct};
+use lifelike_core::body_prior::BodyPriorInput;
 use lifelike_core::frame::{Frame, FrameSource};
+use lifelike_core::geometry::GeometryProfile;
 use lifelike_core::person::PersonModels;
 use lifelike_core::person::pose::landmark_index;
+use lifelike_core::pipeline::{AvatarKind, StageOptions, reconstruct};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 use std::rc::Rc;
 
@@ -29,10 +32,16 @@ pub struct Capture {
     pub calibration: Affine3A,
 }
 
+/// What a reconstruction wrote: the GLB and which avatar it is (the journal and the status say which).
+pub struct AvatarFile {
+    pub glb: Vec<u8>,
+    pub kind: AvatarKind,
+}
+
 pub trait Pipeline {
     fn pose_guide(&mut self, frame: &Frame) -> Result<PoseGuide, String>;
-    /// The avatar as GLB bytes; `progress(stage, fraction)` as it goes.
-    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<Vec<u8>, String>;
+    /// The avatar; `progress(stage, fraction)` as it goes.
+    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<AvatarFile, String>;
 }
 
 pub struct SimBooth {
@@ -67,10 +76,12 @@ impl Booth for SimBooth {
     }
 }
 
-pub struct BodyPriorPipeline {
+pub struct BoothPipeline {
     pub body: Rc<BodyModel>,
     pub models: PersonModels,
     pub texture_size: u32,
+    /// None: the body prior only (`reconstruction.geometry = "off"`).
+    pub geometry: Option<GeometryProfile>,
 }
 
 /// The booth and pipeline a configuration asks for.
@@ -80,10 +91,12 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
     let booth: Box<dyn Booth> = match config.camera {
         CameraSource::Sim => Box::new(SimBooth::new(body.clone(), config)),
     };
-    Ok((booth, Box::new(BodyPriorPipeline { body, models, texture_size: config.texture_size })))
+    let pipeline =
+        BoothPipeline { body, models, texture_size: config.texture_size, geometry: config.geometry().profile() };
+    Ok((booth, Box::new(pipeline)))
 }
 
-impl Pipeline for BodyPriorPipeline {
+impl Pipeline for BoothPipeline {
     fn pose_guide(&mut self, frame: &Frame) -> Result<PoseGuide, String> {
         let landmarks = self.models.detect_pose(&frame.rgb).map_err(|e| e.to_string())?;
         let (w, h) = frame.rgb.dimensions();
@@ -122,7 +135,7 @@ impl Pipeline for BodyPriorPipeline {
         })
     }
 
-    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<Vec<u8>, String> {
+    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<AvatarFile, String> {
         let photo = &capture.photo;
         let input = BodyPriorInput {
             photo: &photo.rgb,
@@ -131,9 +144,13 @@ impl Pipeline for BodyPriorPipeline {
             camera: photo.intrinsics.camera(capture.calibration),
             texture_size: self.texture_size,
         };
-        progress("body prior", 0.0);
-        let result = reconstruct(&self.models, &self.body, &input).map_err(|e| format!("reconstruction: {e}"))?;
+        let options = StageOptions { geometry: self.geometry.clone(), ..StageOptions::default() };
+        // The core reports no progress inside the call (yet): one stage name for all of it.
+        progress(if options.geometry.is_some() { "body fit and clothed surface" } else { "body fit" }, 0.0);
+        let result =
+            reconstruct(&self.models, &self.body, &input, &options).map_err(|e| format!("reconstruction: {e}"))?;
         progress("encode GLB", 0.9);
-        result.avatar.to_glb("lifelike-avatar").map_err(|e| format!("GLB export: {e}"))
+        let glb = result.avatar.to_glb("lifelike-avatar").map_err(|e| format!("GLB export: {e}"))?;
+        Ok(AvatarFile { glb, kind: result.kind })
     }
 }

@@ -8,9 +8,10 @@ use lifelike_appliance::kiosk::config::Config;
 use lifelike_appliance::kiosk::export::sha256_hex;
 use lifelike_appliance::kiosk::guest::Client;
 use lifelike_appliance::kiosk::journal::{ExportState, Journal};
-use lifelike_appliance::kiosk::pipeline::{Booth, Capture, Pipeline};
+use lifelike_appliance::kiosk::pipeline::{AvatarFile, Booth, Capture, Pipeline};
 use lifelike_appliance::kiosk::{Faults, KioskOptions, export_name, serve};
 use lifelike_core::frame::{Frame, FrameSource, Intrinsics};
+use lifelike_core::pipeline::AvatarKind;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::sync::Arc;
@@ -20,6 +21,12 @@ pub const GLB_BYTES: usize = 3 << 20;
 
 pub struct FakeBooth {
     visit: u64,
+}
+
+impl FakeBooth {
+    pub fn new() -> FakeBooth {
+        FakeBooth { visit: 0 }
+    }
 }
 
 impl FrameSource for FakeBooth {
@@ -62,7 +69,7 @@ impl Pipeline for FakePipeline {
     fn pose_guide(&mut self, _frame: &Frame) -> Result<PoseGuide, String> {
         Ok(PoseGuide { person_found: true, feet_in_frame: true, arms_in_a_pose: true, distance: Distance::Good })
     }
-    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<Vec<u8>, String> {
+    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<AvatarFile, String> {
         progress("fit", 0.1);
         if self.faults.as_ref().is_some_and(|d| d.join("reconstruct-slow").exists()) {
             std::thread::sleep(Duration::from_secs(3));
@@ -70,14 +77,15 @@ impl Pipeline for FakePipeline {
         let seed = capture.photo.rgb.as_raw()[2] as u64 + 1;
         let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         progress("encode", 0.9);
-        Ok((0..GLB_BYTES)
+        let glb = (0..GLB_BYTES)
             .map(|_| {
                 x ^= x << 13;
                 x ^= x >> 7;
                 x ^= x << 17;
                 x as u8
             })
-            .collect())
+            .collect();
+        Ok(AvatarFile { glb, kind: AvatarKind::BodyPrior { reason: "stand-in pipeline".into() } })
     }
 }
 
@@ -87,7 +95,7 @@ pub fn child_main() {
     let config = Config::load(Path::new(&config)).expect("child config");
     let guests = std::env::var("KIOSK_CHILD_GUESTS").ok().and_then(|g| g.parse().ok());
     let faults_dir = std::env::var_os("LIFELIKE_KIOSK_FAULTS").map(PathBuf::from);
-    let options = KioskOptions { config, auto_guests: guests, summary: None };
+    let options = KioskOptions { config, auto_guests: guests, summary: None, controller: None };
     let parts = Box::new(move || {
         Ok((
             Box::new(FakeBooth { visit: 0 }) as Box<dyn Booth>,
