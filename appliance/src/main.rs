@@ -15,9 +15,8 @@ const USAGE: &str = "usage:
   lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
                 [--min-height M] [--max-height M]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED]... [--profile booth|small] [--camera webcam|oak]
-                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--no-gap]
+                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap]
   lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
-                [--geometry booth|ci|off] [--controller none|hid|simulated]
   lifelike status [--config FILE | --socket PATH]
   lifelike config --defaults | --check FILE";
 
@@ -116,13 +115,13 @@ const DEMO_HELP: &str = "lifelike demo: a simulated booth session on embedded de
 const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photographed in the simulated booth, scored)
 
   --set ci|dev              a seeded set of guests (default dev)
-  --subject FILE.glb|sim:SEED   a glTF/GLB file or a simulated guest (repeatable)
+  --subject FILE.glb|sim:SEED[:GARMENT]   a glTF/GLB file or a simulated guest (repeatable)
   --profile booth|small     full-resolution frames or quarter-size ones (default booth)
   --camera webcam|oak       the booth camera (default webcam)
   --out DIR                 the run folder (default out/eval/SET-PROFILE)
   --geometry booth|paper|ci|off   the geometry stage's profile
-  --no-depth, --no-thickness, --no-gap
-                                  switch a signal of the geometry stage off";
+  --no-depth, --no-thickness      switch a signal of the geometry stage off
+  --gap                           switch the prior's gap hull on";
 
 /// `--help` / `-h` for `demo` and `eval` (`reconstruct` parses its own), `lifelike help` and `lifelike --help`.
 fn help_text(args: &[String]) -> Option<String> {
@@ -156,9 +155,17 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--set" => set = Some(value()?),
             "--subject" => {
                 let v = value()?;
-                files.push(match v.strip_prefix("sim:").map(str::parse::<u64>) {
-                    Some(Ok(seed)) => SubjectSpec::Sim(seed),
-                    Some(Err(_)) => return Err(format!("--subject {v}: expected sim:SEED or a glTF file")),
+                files.push(match v.strip_prefix("sim:") {
+                    Some(rest) => {
+                        let (seed, kind) = rest.split_once(':').map_or((rest, None), |(s, k)| (s, Some(k)));
+                        let bad = || format!("--subject {v}: expected sim:SEED[:GARMENT] or a glTF file");
+                        let seed = seed.parse::<u64>().map_err(|_| bad())?;
+                        match kind.map(lifelike_sim::Wardrobe::from_name) {
+                            None => SubjectSpec::Sim(seed),
+                            Some(Some(w)) => SubjectSpec::SimWearing(seed, w),
+                            Some(None) => return Err(bad()),
+                        }
+                    }
                     None => SubjectSpec::File(v.into()),
                 })
             }
@@ -180,7 +187,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--geometry" => geometry = Some(value()?),
             "--no-depth" => options.signals.depth = false,
             "--no-thickness" => options.signals.prior_thickness = false,
-            "--no-gap" => options.signals.gap_hull = false,
+            "--gap" => options.signals.gap_hull = true,
             other => return Err(format!("unknown option {other}\n{USAGE}")),
         }
     }

@@ -102,7 +102,7 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
         100.0 * ours,
         100.0 * body_share
     );
-    // Measured 0.29% against the body's 0.067% (the procedural walk strains the crotch of both): the bound is
+    // Measured 0.22% against the body's 0.067% (the procedural walk strains the crotch of both): the bound is
     // 5x the body's share, and never more than half a percent.
     assert!(
         ours <= (5.0 * body_share).min(0.005),

@@ -178,13 +178,15 @@ pub struct Signals {
     pub depth: bool,
     /// The prior's garment thickness measured at the silhouette.
     pub prior_thickness: bool,
-    /// The prior's gap hull (mask pixels between two body parts filled).
+    /// The prior's gap hull (mask pixels between two body parts filled). Off by default: on the dev skirts and
+    /// dresses the thickened legs already cover most of the gap (40-480 px of it left) and the hull's depth range
+    /// cost 0.1-0.5 cm Chamfer (`lifelike eval --gap`).
     pub gap_hull: bool,
 }
 
 impl Default for Signals {
     fn default() -> Self {
-        Signals { mask: true, depth: true, prior_thickness: true, gap_hull: true }
+        Signals { mask: true, depth: true, prior_thickness: true, gap_hull: false }
     }
 }
 

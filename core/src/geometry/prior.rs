@@ -162,6 +162,7 @@ fn slicer<'a>(body: &'a BodyModel, skeleton: &Skeleton, fit: &FitResult) -> impl
 /// row (a skirt or a dress between the legs, a coat between arm and torso): a hull of those pixels between the
 /// depths of the parts on either side. Its SDF is unioned with the prior's, so the garment starts filled, as a
 /// visual hull would fill it, instead of as two thick legs with a gap the silhouette can only close edge by edge.
+/// Off by default ([`super::Signals::gap_hull`]): measured, it did not help on the dev garments.
 pub struct GapHull {
     camera: Camera,
     /// Per pixel: the depth range the gap is filled over (front, back); NaN outside the gap.
