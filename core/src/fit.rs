@@ -45,6 +45,9 @@ pub struct FitOptions {
     pub use_depth: bool,
     /// How far clothes may stand off the body before the outline pulls the body outwards, metres.
     pub garment_thickness_m: f32,
+    /// Beyond this much more (metres) an outline pixel is a hanging garment (a skirt's flare, a coat's hem), not
+    /// the body: its pull fades (a soft cap), so the fit does not inflate the body to fill a dress.
+    pub garment_reach_cap_m: f32,
 }
 
 impl Default for FitOptions {
@@ -57,6 +60,7 @@ impl Default for FitOptions {
             use_silhouette: true,
             use_depth: true,
             garment_thickness_m: 0.015,
+            garment_reach_cap_m: 0.04,
         }
     }
 }
@@ -136,6 +140,8 @@ struct Problem<'a> {
     outside_distance: Vec<f32>,
     /// A typical garment thickness seen from the camera, pixels.
     garment_px: f32,
+    /// [`FitOptions::garment_reach_cap_m`] in pixels.
+    reach_cap_px: f32,
     /// Body vertices of the left and the right foot (moved most by the foot and toe bones).
     feet: [Vec<u32>; 2],
     cache: std::cell::RefCell<Option<Shaped>>,
@@ -213,6 +219,8 @@ impl Problem<'_> {
         let grid = PointGrid::new(posed[..self.model.body_vertex_count].iter().map(|p| cam.project(*p).0), 8.0);
         for b in self.boundary.iter().filter(|_| self.options.use_silhouette) {
             let gap = (grid.nearest_distance(*b, 40.0) - self.garment_px).max(0.0);
+            // Soft cap: linear for small gaps, flat far beyond the cap.
+            let gap = self.reach_cap_px * (gap / self.reach_cap_px).tanh();
             r.push(reach_weight * gap as f64);
         }
 
@@ -322,6 +330,7 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
     boundary = boundary.into_iter().step_by(stride).collect();
     let distance = obs.camera.world_to_camera.transform_point3(Vec3::new(0.0, 1.0, 0.0)).z.max(0.5);
     let garment_px = options.garment_thickness_m * obs.camera.fy / distance;
+    let reach_cap_px = (options.garment_reach_cap_m * obs.camera.fy / distance).max(1.0);
     let outside_distance = crate::matte::distance_to(&obs.mask.inside, obs.mask.width, obs.mask.height);
     let feet = ["Left", "Right"].map(|side| {
         (0..model.body_vertex_count as u32)
@@ -346,6 +355,7 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         boundary: Vec::new(),
         outside_distance: Vec::new(),
         garment_px,
+        reach_cap_px,
         feet: feet.clone(),
         cache: Default::default(),
     };
@@ -359,6 +369,7 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         boundary,
         outside_distance,
         garment_px,
+        reach_cap_px,
         feet,
         cache: Default::default(),
     };
