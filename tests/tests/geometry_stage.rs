@@ -227,6 +227,26 @@ fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, Strin
         .map_err(|e| e.to_string())
 }
 
+/// A fitted guest's booth and its body-prior reconstruction.
+fn fitted_guest(seed: u64) -> (SimulatedBooth, Reconstruction) {
+    let mut b = booth(seed, Wardrobe::Fitted);
+    let r = run(&mut b, None);
+    (b, r)
+}
+
+/// The geometry stage's input from a body-prior run in that booth (mask only, no depth).
+fn input_of<'a>(b: &SimulatedBooth, r: &'a Reconstruction) -> GeometryInput<'a> {
+    GeometryInput {
+        body: body(),
+        fit: &r.prior.fit,
+        camera: *b.camera(),
+        mask: &r.prior.mask,
+        depth: None,
+        normal_cue: None,
+        signals: Signals::default(),
+    }
+}
+
 /// A guidance that records what it is asked and answers with a fixed multiple of (image - 1/2).
 struct Recording {
     calls: usize,
@@ -259,18 +279,8 @@ impl lifelike_core::guidance::Guidance for Recording {
 
 #[test]
 fn a_guidance_is_asked_at_every_step_from_the_papers_cameras_and_its_gradient_reaches_the_surface() {
-    let mut b = booth(101, Wardrobe::Fitted);
-    let prior_run = run(&mut b, None);
-    let camera = b.camera().clone();
-    let input = GeometryInput {
-        body: body(),
-        fit: &prior_run.prior.fit,
-        camera,
-        mask: &prior_run.prior.mask,
-        depth: None,
-        normal_cue: None,
-        signals: Signals::default(),
-    };
+    let (b, prior_run) = fitted_guest(101);
+    let input = input_of(&b, &prior_run);
     let profile = GeometryProfile { t_coarse: 12, t_fine: 0, lambda_sds: 1.0, ..GeometryProfile::ci() };
     let mut silent = Recording { calls: 0, words: Default::default(), faces: 0, push: 0.0 };
     let quiet = lifelike_core::geometry::reconstruct_geometry_guided(&input, &profile, &mut silent).unwrap();
@@ -286,18 +296,8 @@ fn a_guidance_is_asked_at_every_step_from_the_papers_cameras_and_its_gradient_re
 
 #[test]
 fn the_paper_profile_runs_end_to_end_on_a_shortened_schedule() {
-    let mut b = booth(101, Wardrobe::Fitted);
-    let prior_run = run(&mut b, None);
-    let camera = b.camera().clone();
-    let input = GeometryInput {
-        body: body(),
-        fit: &prior_run.prior.fit,
-        camera,
-        mask: &prior_run.prior.mask,
-        depth: None,
-        normal_cue: None,
-        signals: Signals::default(),
-    };
+    let (b, prior_run) = fitted_guest(101);
+    let input = input_of(&b, &prior_run);
     // The appendix's grid (5e-8 tets), field (16 levels to 1024, 2^19 entries), weights and Ψ_g fitted by L_init;
     // only the step counts are cut (5000 + 5000 take hours here).
     let profile = GeometryProfile { t_coarse: 3, t_fine: 2, init_steps: 150, ..GeometryProfile::paper() };
