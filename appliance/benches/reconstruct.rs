@@ -71,7 +71,9 @@ fn main() {
     }
     let peak = std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
         .map_or(0.0, |kb| kb / 1024.0);
     println!(
         "peak RSS {peak:.0} MB (budget 2048 MB). Roofline for Ψ_g: see the field bench (`cargo bench -p lifelike-core --bench field`), \

@@ -5,10 +5,10 @@ use crate::storage::write_atomically;
 use glam::Affine3A;
 use lifelike_core::body::{BodyModel, Pose, StandardPose};
 use lifelike_core::body_prior::BodyPriorInput;
-use lifelike_core::pipeline::{Reconstruction, StageOptions, reconstruct};
 use lifelike_core::frame::FrameSource;
 use lifelike_core::image::LinearImage;
 use lifelike_core::person::PersonModels;
+use lifelike_core::pipeline::{Reconstruction, StageOptions, reconstruct};
 use lifelike_core::render::turntable;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -76,7 +76,14 @@ impl std::fmt::Display for SessionReport {
                 writeln!(
                     f,
                     "  losses start -> end: L_sil {:.5} -> {:.5}, L_depth {:.5} -> {:.5}, L_lap {:.2e} -> {:.2e}; input-view IoU {:.3} -> {:.3}",
-                    r.start.l_sil, r.end.l_sil, r.start.l_depth, r.end.l_depth, r.start.l_lap, r.end.l_lap, r.start.mask_iou, r.end.mask_iou
+                    r.start.l_sil,
+                    r.end.l_sil,
+                    r.start.l_depth,
+                    r.end.l_depth,
+                    r.start.l_lap,
+                    r.end.l_lap,
+                    r.start.mask_iou,
+                    r.end.mask_iou
                 )?;
             }
         }

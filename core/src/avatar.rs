@@ -48,7 +48,9 @@ impl Avatar {
             .positions
             .iter()
             .zip(self.mesh.joints.iter().zip(&self.mesh.weights))
-            .map(|(&v, (j, w))| (0..4).filter(|&k| w[k] != 0.0).map(|k| w[k] * skinning[j[k] as usize].transform_point3(v)).sum())
+            .map(|(&v, (j, w))| {
+                (0..4).filter(|&k| w[k] != 0.0).map(|k| w[k] * skinning[j[k] as usize].transform_point3(v)).sum()
+            })
             .collect();
         let normals = crate::mesh::vertex_normals_welded(&positions, &self.mesh.triangles);
         SkinnedMesh { positions, normals, ..self.mesh.clone() }

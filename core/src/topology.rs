@@ -42,7 +42,11 @@ impl EdgeTable {
                 let slot = half[i].1 as usize;
                 let (t, k) = (slot / 3, slot % 3);
                 table.triangle_edges[t][k] = e;
-                if triangles[t][k] == lo { uses.0 += 1 } else { uses.1 += 1 }
+                if triangles[t][k] == lo {
+                    uses.0 += 1
+                } else {
+                    uses.1 += 1
+                }
                 i += 1;
             }
             table.edges.push([lo, hi]);

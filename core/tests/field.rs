@@ -206,7 +206,10 @@ fn field_gradients_match_finite_differences_in_f64() {
 #[test]
 fn sdf_normal_is_the_spatial_gradient() {
     let grid = small_grid(3);
-    let cfg = FieldConfig { mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(grid.output_dim() as u32) }, grid: grid.clone() };
+    let cfg = FieldConfig {
+        mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(grid.output_dim() as u32) },
+        grid: grid.clone(),
+    };
     let mut rng = SplitMix64::new(4);
     let mut field = Field::<f64>::new(cfg, 2).unwrap();
     for v in field.grid.table.iter_mut() {
@@ -273,7 +276,11 @@ fn adam_follows_the_formula_with_weight_decay_per_group_and_sparse_tables() {
     assert!(a.iter().chain(&b).all(|v| v.is_finite()));
 
     // The TeCH preset: η everywhere, λ_WD on the MLP only.
-    let field = Field::<f32>::new(FieldConfig { grid: small_grid(3), mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(8) } }, 1).unwrap();
+    let field = Field::<f32>::new(
+        FieldConfig { grid: small_grid(3), mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(8) } },
+        1,
+    )
+    .unwrap();
     let tech = Adam::tech(&field);
     assert_eq!(tech.groups[0].lr, adam::ETA);
     assert_eq!((tech.groups[0].weight_decay, tech.groups[1].weight_decay), (0.0, adam::LAMBDA_WD));

@@ -225,8 +225,11 @@ fn sdf_fit_of_a_mannequin_is_within_2_mm_near_the_surface() {
         base_resolution: 16,
         max_resolution: 128,
     };
-    let mut field =
-        Field::<f32>::new(FieldConfig { mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(grid.output_dim() as u32) }, grid }, 2).unwrap();
+    let mut field = Field::<f32>::new(
+        FieldConfig { mlp: MlpConfig { outputs: 1, ..MlpConfig::tech_geometry(grid.output_dim() as u32) }, grid },
+        2,
+    )
+    .unwrap();
     let mut opt = Adam::for_field(&field, 2e-2, 2e-3, 0.0);
     let mut rng = SplitMix64::new(5);
     let mut tape = Tape::default();

@@ -84,10 +84,8 @@ fn l_norm_gradient_matches_finite_differences() {
 fn l_lap_gradient_matches_finite_differences_and_vanishes_on_a_regular_flat_grid() {
     let (positions, triangles) = icosphere(1);
     let mut rng = SplitMix64::new(4);
-    let p: Vec<V3<f64>> = positions
-        .iter()
-        .map(|v| [0, 1, 2].map(|c| v[c] as f64 + 0.05 * rng.range(-1.0, 1.0) as f64))
-        .collect();
+    let p: Vec<V3<f64>> =
+        positions.iter().map(|v| [0, 1, 2].map(|c| v[c] as f64 + 0.05 * rng.range(-1.0, 1.0) as f64)).collect();
     let edges = EdgeTable::of(&triangles).edges;
     let flat: Vec<f64> = p.iter().flatten().copied().collect();
     let f = |x: &[f64]| {
@@ -99,7 +97,8 @@ fn l_lap_gradient_matches_finite_differences_and_vanishes_on_a_regular_flat_grid
         assert_close(&format!("l_lap coordinate {i}"), g[i / 3][i % 3], fd(&f, &flat, i, 1e-6));
     }
     // A vertex in the middle of a regular grid is the mean of its neighbours: zero loss there.
-    let grid: Vec<V3<f64>> = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]];
+    let grid: Vec<V3<f64>> =
+        vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]];
     let star = [[0, 1], [0, 2], [0, 3], [0, 4]];
     let (_, g) = l_lap(&grid, &star);
     assert!(g[0].iter().all(|x| x.abs() < 1e-12), "{:?}", g[0]);

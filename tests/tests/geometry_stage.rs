@@ -128,7 +128,11 @@ fn bad_input_gives_a_clear_error_or_the_body_prior_never_a_torn_mesh() {
     let profile = GeometryProfile::ci();
 
     // A degenerate mask (a single row): refused before any work.
-    let mut mask = PersonMask { width: camera.width, height: camera.height, inside: vec![false; prior_run.prior.mask.inside.len()] };
+    let mut mask = PersonMask {
+        width: camera.width,
+        height: camera.height,
+        inside: vec![false; prior_run.prior.mask.inside.len()],
+    };
     for x in 100..200 {
         mask.inside[(180 * camera.width + x) as usize] = true;
     }
@@ -223,8 +227,13 @@ fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, Strin
     let (photo, plate_rgb) = (crop(&frame.rgb), crop(&plate.rgb));
     camera.height = h - cut;
     let input = BodyPriorInput { photo: &photo, clean_plate: Some(&plate_rgb), depth: None, camera, texture_size: 256 };
-    reconstruct(models(), body(), &input, &StageOptions { geometry: GeometryProfile::named("ci"), signals: Signals::default() })
-        .map_err(|e| e.to_string())
+    reconstruct(
+        models(),
+        body(),
+        &input,
+        &StageOptions { geometry: GeometryProfile::named("ci"), signals: Signals::default() },
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// A fitted guest's booth and its body-prior reconstruction.

@@ -95,6 +95,19 @@ fn test(root: &Path, extra: &[String]) -> Result<()> {
             failed += 1;
         }
     }
+    // The code is formatted as rustfmt.toml says (issue 12: CI checks it).
+    let cargo_bin = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    match Command::new(&cargo_bin).args(["fmt", "--all", "--", "--check"]).current_dir(root).status() {
+        Ok(status) if status.success() => passed += 1,
+        Ok(status) => {
+            eprintln!("xtask: `cargo fmt --all -- --check` found unformatted code ({status}): run `cargo fmt --all`");
+            failed += 1;
+        }
+        Err(e) => {
+            eprintln!("xtask: cannot run `cargo fmt`: {e}");
+            failed += 1;
+        }
+    }
     // One closing line for the whole run, whatever order cargo ran the test binaries in.
     println!("xtask: {passed} passed, {failed} failed");
     if failed == 0 { Ok(()) } else { Err(format!("{failed} failed")) }

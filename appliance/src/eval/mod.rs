@@ -10,12 +10,12 @@ pub mod subjects;
 use lifelike_core::baseline::visual_hull;
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
-use lifelike_core::geometry::{GeometryProfile, Signals};
-use lifelike_core::pipeline::{StageOptions, reconstruct};
 use lifelike_core::frame::FrameSource;
+use lifelike_core::geometry::{GeometryProfile, Signals};
 use lifelike_core::image::LinearImage;
 use lifelike_core::mesh::{SeamSplit, SkinnedMesh};
 use lifelike_core::person::PersonModels;
+use lifelike_core::pipeline::{StageOptions, reconstruct};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -160,9 +160,24 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             let r = &g.report;
             eprintln!(
                 "  grid {} verts / {} tets (fine {}), steps {}+{} ({:.1}/s: field {:.1} s, MT {:.1} s, render+losses {:.1} s, backward {:.1} s), {} triangles, {} gap px; L_sil {:.4} -> {:.4}, L_depth {:.5} -> {:.5}, IoU {:.3} -> {:.3}; {:?}",
-                r.grid_vertices, r.grid_tets, r.fine_grid_tets, r.steps_coarse, r.steps_fine, r.steps_per_second(),
-                r.step_seconds[0], r.step_seconds[1], r.step_seconds[2], r.step_seconds[3], r.triangles, r.gap_pixels,
-                r.start.l_sil, r.end.l_sil, r.start.l_depth, r.end.l_depth, r.start.mask_iou, r.end.mask_iou,
+                r.grid_vertices,
+                r.grid_tets,
+                r.fine_grid_tets,
+                r.steps_coarse,
+                r.steps_fine,
+                r.steps_per_second(),
+                r.step_seconds[0],
+                r.step_seconds[1],
+                r.step_seconds[2],
+                r.step_seconds[3],
+                r.triangles,
+                r.gap_pixels,
+                r.start.l_sil,
+                r.end.l_sil,
+                r.start.l_depth,
+                r.end.l_depth,
+                r.start.mask_iou,
+                r.end.mask_iou,
                 r.timings.iter().map(|(n, d)| format!("{n} {:.2}s", d.as_secs_f64())).collect::<Vec<_>>()
             );
         }
@@ -197,13 +212,18 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         write(&dir.join("ground_truth.glb"), &static_glb(truth.mesh, truth.albedo, "ground truth")?)?;
         write(&dir.join("pipeline.glb"), &static_glb(&methods[0].1.0, &methods[0].1.1, "pipeline")?)?;
         if std::env::var_os("LIFELIKE_EVAL_DEBUG").is_some() {
-            let gt = lifelike_core::eval::Surface::new("gt", &truth.mesh.positions, &truth.mesh.triangles).map_err(|e| e.to_string())?;
+            let gt = lifelike_core::eval::Surface::new("gt", &truth.mesh.positions, &truth.mesh.triangles)
+                .map_err(|e| e.to_string())?;
             let index = lifelike_core::eval::surface::SurfaceIndex::build(&gt);
             let d = index.distances(&methods[0].1.0.positions);
             let far: Vec<usize> = (0..d.len()).filter(|&i| d[i] > 0.04).collect();
-            let (lo, hi) = far.iter().fold((glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY), |(l, h), &i| (l.min(methods[0].1.0.positions[i]), h.max(methods[0].1.0.positions[i])));
+            let (lo, hi) = far.iter().fold((glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY), |(l, h), &i| {
+                (l.min(methods[0].1.0.positions[i]), h.max(methods[0].1.0.positions[i]))
+            });
             let mut hist = [0usize; 8];
-            for &x in &d { hist[((x / 0.01) as usize).min(7)] += 1; }
+            for &x in &d {
+                hist[((x / 0.01) as usize).min(7)] += 1;
+            }
             eprintln!("  pred->gt vertex distances per cm: {hist:?}; far (>4 cm) box {lo} .. {hi}");
         }
         save_png(&dir.join("input.png"), &photo)?;

@@ -73,11 +73,16 @@ pub fn clean_surface(
             })
         })
         .collect();
-    let (positions, triangles) =
-        if kept.len() > max_triangles { decimate(&kept_positions, &kept, max_triangles)? } else { (kept_positions, kept) };
+    let (positions, triangles) = if kept.len() > max_triangles {
+        decimate(&kept_positions, &kept, max_triangles)?
+    } else {
+        (kept_positions, kept)
+    };
     let topo = Topology::of(&triangles);
     if !topo.is_closed_manifold() {
-        return Err(Error::Invalid(format!("geometry stage: the extracted surface is not a closed 2-manifold ({topo:?})")));
+        return Err(Error::Invalid(format!(
+            "geometry stage: the extracted surface is not a closed 2-manifold ({topo:?})"
+        )));
     }
     Ok((positions, triangles))
 }
@@ -242,7 +247,10 @@ pub fn clothed_avatar(
     let mut surface_vertex: Vec<u32> = (0..positions.len() as u32).collect();
     for tri in triangles {
         let corner_uv = tri.map(|v| uvs[v as usize]);
-        let span = (corner_uv[0] - corner_uv[1]).abs().max((corner_uv[1] - corner_uv[2]).abs()).max((corner_uv[2] - corner_uv[0]).abs());
+        let span = (corner_uv[0] - corner_uv[1])
+            .abs()
+            .max((corner_uv[1] - corner_uv[2]).abs())
+            .max((corner_uv[2] - corner_uv[0]).abs());
         if span.max_element() <= SEAM_UV_SPAN {
             out_triangles.push(*tri);
             continue;

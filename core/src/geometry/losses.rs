@@ -28,7 +28,14 @@ pub fn l_sil<T: Float>(m: &[T], s: &[T], d_out: &[T], d_in: &[T], lambda_edge: T
 /// Pixels count where the mesh covers them, the sensor measured (`sensor` > 0) and the person mask holds;
 /// a residual beyond `gate` (the sensor saw something else: the backdrop through a gap, a flying pixel) is
 /// dropped, and the rest go through a Huber loss with threshold `delta` (metres), mean over counted pixels.
-pub fn l_depth<T: Float>(rendered: &[T], covered: &[bool], sensor: &[T], mask: &[bool], delta: T, gate: T) -> (T, Vec<T>) {
+pub fn l_depth<T: Float>(
+    rendered: &[T],
+    covered: &[bool],
+    sensor: &[T],
+    mask: &[bool],
+    delta: T,
+    gate: T,
+) -> (T, Vec<T>) {
     let mut value = T::ZERO;
     let mut count = 0usize;
     let mut grad = vec![T::ZERO; rendered.len()];

@@ -309,9 +309,17 @@ fn input_view(input: &GeometryInput, height: u32) -> Result<View> {
             let (mut inside, mut total) = (0u32, 0u32);
             for dy in 0..k {
                 for dx in 0..k {
-                    let (x, y) = ((sx + (dx as f32 + 0.5) * step / k as f32) as i64, (sy + (dy as f32 + 0.5) * step / k as f32) as i64);
+                    let (x, y) = (
+                        (sx + (dx as f32 + 0.5) * step / k as f32) as i64,
+                        (sy + (dy as f32 + 0.5) * step / k as f32) as i64,
+                    );
                     total += 1;
-                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && mask.inside[y as usize * w + x as usize] {
+                    if x >= 0
+                        && y >= 0
+                        && (x as usize) < w
+                        && (y as usize) < h
+                        && mask.inside[y as usize * w + x as usize]
+                    {
                         inside += 1;
                     }
                 }
@@ -403,7 +411,14 @@ fn evaluate(field: &Field<f32>, state: &GridState, form: SdfForm) -> Evaluated {
 
 /// Re-evaluates Ψ_g only at the band vertices (indices into `state.active`), keeping `ev` elsewhere: between full
 /// evaluations the surface moves far less than the band, so vertices outside it keep their sign.
-fn evaluate_band(field: &Field<f32>, state: &GridState, form: SdfForm, ev: &mut Evaluated, band: &[u32], x_band: &[f32]) {
+fn evaluate_band(
+    field: &Field<f32>,
+    state: &GridState,
+    form: SdfForm,
+    ev: &mut Evaluated,
+    band: &[u32],
+    x_band: &[f32],
+) {
     let raw = field.forward(x_band);
     let no = field.outputs();
     for (j, &k) in band.iter().enumerate() {
@@ -515,11 +530,13 @@ fn step_losses(
         let world = frame_s.interpolate(&flat, 3)?;
         let cam = diff::rotate_to_camera(&frame_s.camera, &world);
         // The normal image as a diffusion model takes it: n/2 + 1/2 (background stays 0).
-        let image: Vec<f32> = cam
-            .chunks_exact(3)
-            .zip(&raster_s.triangle)
-            .flat_map(|(n, &t)| if t == NO_TRIANGLE { [0.0; 3] } else { [0.5 * n[0] + 0.5, 0.5 * n[1] + 0.5, 0.5 * n[2] + 0.5] })
-            .collect();
+        let image: Vec<f32> =
+            cam.chunks_exact(3)
+                .zip(&raster_s.triangle)
+                .flat_map(|(n, &t)| {
+                    if t == NO_TRIANGLE { [0.0; 3] } else { [0.5 * n[0] + 0.5, 0.5 * n[1] + 0.5, 0.5 * n[2] + 0.5] }
+                })
+                .collect();
         if let Some(g) = guidance.sds_gradient(&image, &sampled, true, t).filter(|g| g.len() == image.len()) {
             let g: Vec<f32> = g.iter().map(|x| 0.5 * x * profile.lambda_sds).collect();
             let g_world = diff::rotate_to_camera_backward(&frame_s.camera, &g);
@@ -573,7 +590,10 @@ pub fn reconstruct_geometry_guided(
     let prior_unit: Vec<Vec3> = prior.positions.iter().map(|&p| frame_unit.to_unit(p)).collect();
     let body_sdf = MeshSdf::new(&body_unit, &body.triangles)?;
     let prior_sdf = MeshSdf::new(&prior_unit, &body.triangles)?;
-    let gap = input.signals.gap_hull.then(|| prior::GapHull::new(&view.camera, &view.mask_bool, &prior.positions, &body.triangles));
+    let gap = input
+        .signals
+        .gap_hull
+        .then(|| prior::GapHull::new(&view.camera, &view.mask_bool, &prior.positions, &body.triangles));
     report.gap_pixels = gap.as_ref().map_or(0, |g| g.gap_pixels);
     // The prior's SDF (unit space): the thickened body united with the gap hull.
     let prior_at = |points: &[Vec3]| -> Vec<f32> {
@@ -594,7 +614,8 @@ pub fn reconstruct_geometry_guided(
     report.timings.push(("prior + shell + grid", t.elapsed()));
 
     let t = Instant::now();
-    let (glo, ghi) = grid.vertices.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, u), p| (l.min(*p), u.max(*p)));
+    let (glo, ghi) =
+        grid.vertices.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, u), p| (l.min(*p), u.max(*p)));
     let domain = Domain { lo: glo - Vec3::splat(h), inv: (ghi - glo + Vec3::splat(2.0 * h)).recip() };
     let s_prior = prior_at(&grid.vertices);
     report.grid_vertices = grid.vertices.len();
@@ -613,7 +634,8 @@ pub fn reconstruct_geometry_guided(
         }
         SdfForm::Absolute => {
             let init = InitConfig { steps: profile.init_steps, ..Default::default() };
-            let target = InitTarget { sdf: &prior_sdf, positions: &prior_unit, triangles: &body.triangles, lo: glo, hi: ghi };
+            let target =
+                InitTarget { sdf: &prior_sdf, positions: &prior_unit, triangles: &body.triangles, lo: glo, hi: ghi };
             let map = |points: &[Vec3]| points.iter().flat_map(|&p| domain.x(p)).collect();
             // L_init's own optimiser at the rates the L_init bench converges with in a few hundred steps (the
             // paper's 1e-3 needs thousands); the stage's Adam starts fresh after it.
@@ -625,7 +647,9 @@ pub fn reconstruct_geometry_guided(
 
     let deadline = started + profile.time_budget;
     // TeCH's virtual cameras for L_SDS, in the body's unit space.
-    let (blo, bhi) = input.fit.posed_vertices[..nb].iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
+    let (blo, bhi) = input.fit.posed_vertices[..nb]
+        .iter()
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
     let head = body.bone_index("Head").map_or(bhi - Vec3::Y * 0.1, |b| input.fit.joints()[b]);
     let mut sampler = CameraSampler::new(0.5 * (blo + bhi), head, 1.0 / frame_unit.scale, profile.render_height, 0x5d5);
     let mut ws = MtWorkspace::default();
@@ -675,7 +699,9 @@ pub fn reconstruct_geometry_guided(
             let full = evaluate(&field, &state, profile.sdf_form);
             report.field_points[0] += state.active.len() as u64;
             let width = BAND_HALF_EDGES * state.offset_bound;
-            band = (0..state.active.len() as u32).filter(|&k| full.sdf[state.active[k as usize] as usize].abs() < width).collect();
+            band = (0..state.active.len() as u32)
+                .filter(|&k| full.sdf[state.active[k as usize] as usize].abs() < width)
+                .collect();
             x_band = band.iter().flat_map(|&k| state.x_active[3 * k as usize..3 * k as usize + 3].to_vec()).collect();
             cache = Some(full);
         } else if let Some(ev) = cache.as_mut() {
@@ -731,8 +757,10 @@ pub fn reconstruct_geometry_guided(
                 }
             }
         }
-        let x_sub: Vec<f32> =
-            subset.iter().flat_map(|&v| state.x_active[3 * position_of[v as usize]..3 * position_of[v as usize] + 3].to_vec()).collect();
+        let x_sub: Vec<f32> = subset
+            .iter()
+            .flat_map(|&v| state.x_active[3 * position_of[v as usize]..3 * position_of[v as usize] + 3].to_vec())
+            .collect();
         let d_off = mt_grads.d_offsets.as_ref();
         let mut d_out = vec![0.0f32; subset.len() * no];
         for (k, &v) in subset.iter().enumerate() {
@@ -774,7 +802,9 @@ pub fn reconstruct_geometry_guided(
             report.steps_fine = step - profile.t_coarse;
         }
     }
-    report.timings.push((if step > profile.t_coarse { "optimise fine" } else { "optimise coarse" }, phase_start.elapsed()));
+    report
+        .timings
+        .push((if step > profile.t_coarse { "optimise fine" } else { "optimise coarse" }, phase_start.elapsed()));
 
     // Extraction.
     let t = Instant::now();

@@ -89,7 +89,11 @@ impl CameraSampler {
             (self.head, self.rng.range(R_FACE.0, R_FACE.1), self.rng.range(-THETA_FACE_DEG, THETA_FACE_DEG))
         } else {
             let h = self.rng.range(H_BODY.0, H_BODY.1);
-            (self.centre + Vec3::Y * h * self.metres_per_unit, self.rng.range(R_BODY.0, R_BODY.1), self.rng.range(-180.0, 180.0))
+            (
+                self.centre + Vec3::Y * h * self.metres_per_unit,
+                self.rng.range(R_BODY.0, R_BODY.1),
+                self.rng.range(-180.0, 180.0),
+            )
         };
         let a = azimuth.to_radians();
         let eye = target + Vec3::new(a.sin(), 0.0, a.cos()) * radius * self.metres_per_unit;
