@@ -9,6 +9,7 @@ use crate::image::LinearImage;
 use crate::mesh::{SeamSplit, SkinnedMesh};
 use glam::Vec3;
 
+#[derive(Clone)]
 pub struct Avatar {
     /// Shaped model vertices (body + helpers) in the bind pose, feet on y = 0.
     pub bind_vertices: Vec<Vec3>,

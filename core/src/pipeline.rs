@@ -60,7 +60,7 @@ pub fn reconstruct(
     let prior = reconstruct_body_prior(models, body, input)?;
     let mut timings = prior.timings.clone();
     let Some(profile) = &options.geometry else {
-        let avatar = clone_avatar(&prior.avatar);
+        let avatar = prior.avatar.clone();
         let kind = AvatarKind::BodyPrior { reason: "geometry stage off".into() };
         return Ok(Reconstruction { prior, avatar, kind, clothed: None, surface_vertex: Vec::new(), timings });
     };
@@ -92,19 +92,9 @@ pub fn reconstruct(
             timings,
         },
         Err(e) => {
-            let avatar = clone_avatar(&prior.avatar);
+            let avatar = prior.avatar.clone();
             let kind = AvatarKind::BodyPrior { reason: e.to_string() };
             Reconstruction { prior, avatar, kind, clothed: None, surface_vertex: Vec::new(), timings }
         }
     })
-}
-
-fn clone_avatar(a: &Avatar) -> Avatar {
-    Avatar {
-        bind_vertices: a.bind_vertices.clone(),
-        skeleton: a.skeleton.clone(),
-        mesh: a.mesh.clone(),
-        albedo: a.albedo.clone(),
-        clips: a.clips.clone(),
-    }
 }

@@ -211,21 +211,6 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         };
         write(&dir.join("ground_truth.glb"), &static_glb(truth.mesh, truth.albedo, "ground truth")?)?;
         write(&dir.join("pipeline.glb"), &static_glb(&methods[0].1.0, &methods[0].1.1, "pipeline")?)?;
-        if std::env::var_os("LIFELIKE_EVAL_DEBUG").is_some() {
-            let gt = lifelike_core::eval::Surface::new("gt", &truth.mesh.positions, &truth.mesh.triangles)
-                .map_err(|e| e.to_string())?;
-            let index = lifelike_core::eval::surface::SurfaceIndex::build(&gt);
-            let d = index.distances(&methods[0].1.0.positions);
-            let far: Vec<usize> = (0..d.len()).filter(|&i| d[i] > 0.04).collect();
-            let (lo, hi) = far.iter().fold((glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY), |(l, h), &i| {
-                (l.min(methods[0].1.0.positions[i]), h.max(methods[0].1.0.positions[i]))
-            });
-            let mut hist = [0usize; 8];
-            for &x in &d {
-                hist[((x / 0.01) as usize).min(7)] += 1;
-            }
-            eprintln!("  pred->gt vertex distances per cm: {hist:?}; far (>4 cm) box {lo} .. {hi}");
-        }
         save_png(&dir.join("input.png"), &photo)?;
         let views = score::views(truth.mesh);
         let gt_colour = score::colour_views(truth.mesh, truth.albedo, &views);

@@ -355,6 +355,8 @@ struct GridState {
     boundary: Vec<u32>,
     /// Grid vertices that ask Ψ_g (the band); the others keep the prior.
     active: Vec<u32>,
+    /// Per grid vertex, its index in `active` (usize::MAX when it keeps the prior).
+    active_index: Vec<usize>,
     x_active: Vec<f32>,
     /// Half the tet edge: the bound of the offsets.
     offset_bound: f32,
@@ -377,7 +379,11 @@ fn grid_state(grid: TetMesh, s_prior: Vec<f32>, domain: Domain, band_inside: f32
     let boundary = grid.boundary_vertices();
     let active: Vec<u32> = (0..grid.vertices.len() as u32).filter(|&v| s_prior[v as usize] > -band_inside).collect();
     let x_active = active.iter().flat_map(|&v| domain.x(grid.vertices[v as usize])).collect();
-    GridState { grid, s_prior, boundary, active, x_active, offset_bound }
+    let mut active_index = vec![usize::MAX; grid.vertices.len()];
+    for (k, &v) in active.iter().enumerate() {
+        active_index[v as usize] = k;
+    }
+    GridState { grid, s_prior, boundary, active, active_index, x_active, offset_bound }
 }
 
 /// Everything one step computes from the field.
@@ -741,13 +747,7 @@ pub fn reconstruct_geometry_guided(
         }
         // Only the vertices of crossing edges have a gradient: run Ψ_g's backward on those alone.
         let no = field.outputs();
-        let position_of: Vec<usize> = {
-            let mut index = vec![usize::MAX; state.grid.vertices.len()];
-            for (k, &v) in state.active.iter().enumerate() {
-                index[v as usize] = k;
-            }
-            index
-        };
+        let position_of = &state.active_index;
         let mut subset: Vec<u32> = Vec::new();
         for &[a, b] in &mesh.vertex_edges {
             for v in [a, b] {
