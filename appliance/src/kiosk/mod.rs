@@ -96,6 +96,12 @@ pub enum Input {
     Disconnected {
         client: u64,
     },
+    /// A malformed line: the daemon answers with one protocol error and ends the client's connection. It goes
+    /// through the daemon so the error is the client's last line, after anything the daemon already queued.
+    Rejected {
+        client: u64,
+        reason: String,
+    },
     Command {
         client: u64,
         id: u64,
@@ -601,6 +607,13 @@ impl Kiosk {
                     self.clients.push((client, tx));
                 }
                 Ok(Input::Disconnected { client }) => self.clients.retain(|c| c.0 != client),
+                Ok(Input::Rejected { client, reason }) => {
+                    if let Some((_, tx)) = self.clients.iter().find(|c| c.0 == client) {
+                        let _ = tx.try_send(Some(Message::new(Body::ProtocolError { reason }).to_line()));
+                        let _ = tx.try_send(None);
+                    }
+                    self.clients.retain(|c| c.0 != client);
+                }
                 Ok(Input::Command { client, id, command }) => self.command(client, id, command)?,
                 Ok(Input::Worker { session, result }) => self.worker_result(session, result)?,
                 Ok(Input::Shutdown) => break,

@@ -4,7 +4,7 @@
 //! the daemon or another client.
 
 use super::Input;
-use super::api::{Body, MAX_LINE, Message, parse_request};
+use super::api::{MAX_LINE, parse_request};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -78,17 +78,23 @@ fn serve(stream: UnixStream, client: u64, inputs: Sender<Input>) {
     let Ok(mut writer) = stream.try_clone() else { return };
     // A client that stops reading must not pin its writer thread forever.
     let _ = writer.set_write_timeout(Some(std::time::Duration::from_secs(5)));
-    if inputs.send(Input::Connected { client, tx: tx.clone() }).is_err() {
+    if inputs.send(Input::Connected { client, tx }).is_err() {
         return;
     }
     let _ = std::thread::Builder::new().name(format!("kiosk-client-{client}-out")).spawn(move || {
-        // None (or the daemon dropping us) closes the connection.
-        while let Ok(Some(line)) = rx.recv() {
-            if writer.write_all(line.as_bytes()).is_err() {
-                break;
+        // None (after a protocol error) ends our side of the connection; the daemon dropping us closes both.
+        let how = loop {
+            match rx.recv() {
+                Ok(Some(line)) => {
+                    if writer.write_all(line.as_bytes()).is_err() {
+                        break std::net::Shutdown::Both;
+                    }
+                }
+                Ok(None) => break std::net::Shutdown::Write,
+                Err(_) => break std::net::Shutdown::Both,
             }
-        }
-        let _ = writer.shutdown(std::net::Shutdown::Both);
+        };
+        let _ = writer.shutdown(how);
     });
     let _ = std::thread::Builder::new().name(format!("kiosk-client-{client}-in")).spawn(move || {
         let mut reader = BufReader::new(stream);
@@ -118,12 +124,30 @@ fn serve(stream: UnixStream, client: u64, inputs: Sender<Input>) {
                     }
                 }
                 Err(reason) => {
-                    let _ = tx.try_send(Some(Message::new(Body::ProtocolError { reason }).to_line()));
-                    let _ = tx.try_send(None);
+                    let _ = inputs.send(Input::Rejected { client, reason });
+                    discard_until_closed(reader.get_mut());
                     break;
                 }
             }
         }
         let _ = inputs.send(Input::Disconnected { client });
     });
+}
+
+/// Reads and drops what a rejected client is still sending, for a bounded time and size, before the socket
+/// closes. Closing a socket with unread input resets the connection, and the client may then never read the
+/// protocol error it was sent (a "lingering close", as web servers do).
+fn discard_until_closed(stream: &mut UnixStream) {
+    const LINGER: std::time::Duration = std::time::Duration::from_secs(2);
+    const MOST: usize = 64 * MAX_LINE;
+    let start = std::time::Instant::now();
+    let _ = stream.set_read_timeout(Some(LINGER));
+    let mut sink = [0u8; 16 * 1024];
+    let mut dropped = 0;
+    while dropped < MOST && start.elapsed() < LINGER {
+        match stream.read(&mut sink) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => dropped += n,
+        }
+    }
 }
