@@ -2,7 +2,9 @@
 //!
 //! * Debian packages: `node`, `npm`, `python3` with pip, and the Vulkan software driver (Mesa lavapipe);
 //! * the ONNX Runtime library, unpacked from the PyPI wheel `onnxruntime==1.31.1` into `target/tools/`;
-//! * the Khronos glTF-Validator, the npm package `gltf-validator`, into `target/tools/`.
+//! * the Khronos glTF-Validator, the npm package `gltf-validator`, into `target/tools/`;
+//! * a Python virtual environment with the DepthAI SDK (`depthai==3.12.0`) for the OAK camera's sidecar, in
+//!   `target/tools/depthai-venv-3.12.0/`.
 //!
 //! A second run only looks at files and prints nothing. Everything under `target/tools/` is written so that an
 //! interrupted run never leaves something that a later run takes for installed: single files are written under a
@@ -17,9 +19,13 @@ type Result<T> = std::result::Result<T, String>;
 
 pub const ORT_VERSION: &str = "1.31.1";
 pub const VALIDATOR_VERSION: &str = "2.0.0-dev.3.10";
+pub const DEPTHAI_VERSION: &str = "3.12.0";
 
-/// Debian packages needed whatever is on PATH (the Vulkan software driver, for the wgpu tests).
-const DEBIAN_PACKAGES: &[&str] = &["mesa-vulkan-drivers", "libvulkan1"];
+/// Debian packages needed whatever is on PATH: the Vulkan software driver (the wgpu tests); libclang for the
+/// `v4l` crate's bindgen; systemd and udev for `systemd-analyze` and `udevadm verify` on the units and rules;
+/// python3-venv for the DepthAI sidecar's environment.
+const DEBIAN_PACKAGES: &[&str] =
+    &["mesa-vulkan-drivers", "libvulkan1", "libclang-dev", "systemd", "udev", "python3-venv"];
 
 /// Commands needed on PATH, with the Debian package that provides each.
 const COMMANDS: &[(&str, &str)] = &[("node", "nodejs"), ("npm", "npm"), ("python3", "python3")];
@@ -35,6 +41,8 @@ pub struct Tools {
     pub validator_module: PathBuf,
     /// `<workspace>/target/tools`.
     pub tools_dir: PathBuf,
+    /// The Python of the DepthAI sidecar's virtual environment.
+    pub depthai_python: PathBuf,
 }
 
 impl Tools {
@@ -44,6 +52,7 @@ impl Tools {
             ("ORT_DYLIB_PATH".into(), self.ort_dylib.to_string_lossy().into_owned()),
             ("LIFELIKE_TOOLS_DIR".into(), self.tools_dir.to_string_lossy().into_owned()),
             ("GLTF_VALIDATOR_MODULE".into(), self.validator_module.to_string_lossy().into_owned()),
+            ("LIFELIKE_DEPTHAI_PYTHON".into(), self.depthai_python.to_string_lossy().into_owned()),
         ]
     }
 }
@@ -60,7 +69,8 @@ pub fn ensure_tools(root: &Path) -> Result<Tools> {
     fs::create_dir_all(&tools_dir).map_err(|e| format!("cannot create {}: {e}", tools_dir.display()))?;
     let ort_dylib = ensure_onnxruntime(&tools_dir)?;
     let validator_module = ensure_validator(&tools_dir)?;
-    Ok(Tools { ort_dylib, validator_module, tools_dir })
+    let depthai_python = ensure_depthai_venv(&tools_dir)?;
+    Ok(Tools { ort_dylib, validator_module, tools_dir, depthai_python })
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -320,6 +330,42 @@ fn ensure_validator(tools_dir: &Path) -> Result<PathBuf> {
     // Written only once npm has finished: an interrupted install is redone.
     write_atomic(&marker, format!("{spec}\n").as_bytes())?;
     Ok(module)
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// DepthAI (the OAK sidecar's Python environment)
+
+/// A virtual environment with `depthai==3.12.0` (and numpy, its one dependency); trusted once its marker exists,
+/// so an interrupted pip run is redone.
+fn ensure_depthai_venv(tools_dir: &Path) -> Result<PathBuf> {
+    let venv = tools_dir.join(format!("depthai-venv-{DEPTHAI_VERSION}"));
+    let python = venv.join("bin").join("python");
+    let marker = venv.join(".installed");
+    if marker.is_file() && python.is_file() {
+        return Ok(python);
+    }
+    eprintln!("xtask setup: creating {} with depthai=={DEPTHAI_VERSION}", venv.display());
+    let _ = fs::remove_file(&marker);
+    if !python.is_file() {
+        let mut command = Command::new("python3");
+        command.args(["-m", "venv"]).arg(&venv);
+        run_quiet(command, &format!("python3 -m venv {}", venv.display()))?;
+    }
+    let spec = format!("depthai=={DEPTHAI_VERSION}");
+    let mut command = Command::new(&python);
+    command.args(["-m", "pip", "install", "--disable-pip-version-check", "--only-binary=:all:", &spec]);
+    run_quiet(command, &format!("{} -m pip install --only-binary=:all: {spec}", python.display()))?;
+    let mut command = Command::new(&python);
+    command.args(["-c", "import depthai, numpy; print(depthai.__version__)"]);
+    let output = run_quiet(command, "import depthai")?;
+    // depthai logs a warning on stdout when there is no USB (containers, CI): the version is the last line.
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let version = stdout.lines().last().unwrap_or("").trim().to_string();
+    if version != DEPTHAI_VERSION {
+        return Err(format!("the venv's depthai is {version}, expected {DEPTHAI_VERSION}; {RETRY}"));
+    }
+    write_atomic(&marker, format!("{spec}\n").as_bytes())?;
+    Ok(python)
 }
 
 fn installed_version(module: &Path) -> Option<String> {
