@@ -2,6 +2,7 @@
 //! (`lifelike reconstruct`). Later: the kiosk daemon that owns the camera,
 //! USB export and state, and the local API the touchscreen UI talks to.
 
+pub mod camera;
 pub mod controller;
 pub mod demo;
 pub mod eval;

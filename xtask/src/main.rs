@@ -4,6 +4,7 @@
 //! need first (see `setup`), idempotently.
 
 mod body_asset;
+mod install;
 mod setup;
 
 use std::path::{Path, PathBuf};
@@ -21,7 +22,10 @@ commands:
                        the avatar from any photo of a person (no clean plate: segmentation alone)
   eval [--set ci|dev] [--subject FILE.glb] [--profile booth|small] [--camera webcam|oak]
                        score reconstructions of subjects with ground truth (writes out/eval/<set>-<profile>/)
-  setup                only install the tools (Debian packages, onnxruntime, glTF-Validator)
+  setup                only install the tools (Debian packages, onnxruntime, glTF-Validator, DepthAI venv)
+  install --root DIR [--debug]
+                       build (release, or --debug) and lay out the booth under DIR as a package would:
+                       binaries, systemd units, udev rules, sysusers/tmpfiles, default config, models
   body-asset [--check] rebuild assets/body/ from the anny==0.6.2 wheel (--check: compare with the committed asset)";
 
 fn main() -> ExitCode {
@@ -37,6 +41,7 @@ fn main() -> ExitCode {
                 println!("{k}={v}");
             }
         }),
+        Some("install") => install(&root, &args[1..]),
         Some("body-asset") => body_asset::run(&root, args.get(1).map(String::as_str) == Some("--check")),
         _ => {
             eprintln!("{USAGE}");
@@ -143,6 +148,52 @@ fn cargo_test(root: &Path, tools: &setup::Tools, args: &[&str]) -> Result<(u64, 
         return Err(format!("`cargo {}` failed ({status})", args.join(" ")));
     }
     Ok((passed, failed))
+}
+
+fn install(root: &Path, args: &[String]) -> Result<()> {
+    let mut dest = None;
+    let mut debug = false;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--root" => dest = it.next().map(PathBuf::from),
+            "--debug" => debug = true,
+            other => return Err(format!("install: unknown argument {other}\n{USAGE}")),
+        }
+    }
+    let dest = dest.ok_or_else(|| format!("install needs --root DIR\n{USAGE}"))?;
+    let tools = setup::ensure_tools(root)?;
+    let mut build = vec!["build", "-p", "lifelike-appliance"];
+    if !debug {
+        build.push("--release");
+    }
+    cargo(root, &tools, &build)?;
+    let bin = root.join("target").join(if debug { "debug" } else { "release" });
+    let lifelike = bin.join("lifelike");
+    let output = Command::new(&lifelike)
+        .args(["config", "--defaults"])
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}", lifelike.display()))?;
+    if !output.status.success() {
+        return Err(format!("`lifelike config --defaults` failed: {}", String::from_utf8_lossy(&output.stderr)));
+    }
+    let ui = Some(bin.join("lifelike-ui")).filter(|p| p.is_file());
+    if ui.is_none() {
+        eprintln!("xtask install: no lifelike-ui binary is built yet; lifelike-ui.service needs one in /usr/bin");
+    }
+    let inputs = install::Inputs {
+        lifelike,
+        ui,
+        onnxruntime: Some(tools.ort_dylib.clone()),
+        config: String::from_utf8_lossy(&output.stdout).into_owned(),
+    };
+    let installed = install::lay_out(root, &dest, &inputs)?;
+    println!("xtask install: {} files under {}", installed.len(), dest.display());
+    println!(
+        "on the booth: copy the tree to /, then `systemd-sysusers; systemd-tmpfiles --create; udevadm control --reload; \
+         systemctl daemon-reload; systemctl enable --now lifelike-kiosk.service lifelike-ui.service` (see systemd/README.md)"
+    );
+    Ok(())
 }
 
 fn bench(root: &Path, extra: &[String]) -> Result<()> {

@@ -23,9 +23,10 @@ pub const DEPTHAI_VERSION: &str = "3.12.0";
 
 /// Debian packages needed whatever is on PATH: the Vulkan software driver (the wgpu tests); libclang for the
 /// `v4l` crate's bindgen; systemd and udev for `systemd-analyze` and `udevadm verify` on the units and rules;
-/// python3-venv for the DepthAI sidecar's environment.
+/// python3-venv for the DepthAI sidecar's environment; cage, the kiosk compositor the UI unit starts (so
+/// `systemd-analyze verify` checks that unit against the real binary).
 const DEBIAN_PACKAGES: &[&str] =
-    &["mesa-vulkan-drivers", "libvulkan1", "libclang-dev", "systemd", "udev", "python3-venv"];
+    &["mesa-vulkan-drivers", "libvulkan1", "libclang-dev", "systemd", "udev", "python3-venv", "cage"];
 
 /// Commands needed on PATH, with the Debian package that provides each.
 const COMMANDS: &[(&str, &str)] = &[("node", "nodejs"), ("npm", "npm"), ("python3", "python3")];
