@@ -106,9 +106,10 @@ pub fn yuyv_to_rgb(data: &[u8], width: u32, height: u32, stride: u32, encoding: 
     Ok(RgbImage::from_raw(width, height, out).expect("the buffer has width * height * 3 bytes"))
 }
 
-/// One MJPEG buffer to RGB. UVC cameras often leave out the Huffman tables (the decoder is meant to use the
-/// standard tables of JPEG Annex K.3, as Motion-JPEG in AVI does); the decoder fills them in only for streams
-/// marked `AVI1`, so a buffer without a DHT segment gets that marker.
+/// One MJPEG buffer to RGB. UVC cameras often leave out the Huffman tables (the decoder is then meant to use the
+/// standard tables of JPEG Annex K.3, as Motion-JPEG in AVI does). A buffer without a DHT segment also gets the
+/// `AVI1` APP0 marker, under which zune-jpeg (image's decoder) is documented to load those tables; the tests
+/// check that a JPEG with its tables stripped decodes exactly as the original.
 pub fn mjpeg_to_rgb(data: &[u8]) -> Result<RgbImage, String> {
     if data.len() < 4 || data[0..2] != [0xFF, 0xD8] {
         return Err(format!("MJPEG buffer of {} bytes does not start with a JPEG SOI marker", data.len()));
@@ -118,6 +119,12 @@ pub fn mjpeg_to_rgb(data: &[u8]) -> Result<RgbImage, String> {
             .map(|i| i.to_rgb8())
             .map_err(|e| format!("MJPEG buffer of {} bytes: {e}", data.len()))
     };
+    // The decoder pads a short buffer silently; a camera that lost part of a USB transfer must not give a frame.
+    // Inside entropy-coded data 0xFF is always stuffed or a restart marker, so FF D9 after the scan is the end.
+    let scan = scan_start(data).ok_or_else(|| format!("MJPEG buffer of {} bytes has no image scan", data.len()))?;
+    if !data[scan..].windows(2).any(|w| w == [0xFF, 0xD9]) {
+        return Err(format!("MJPEG buffer of {} bytes is truncated (no end-of-image marker)", data.len()));
+    }
     if has_huffman_tables(data) {
         decode(data)
     } else {
@@ -129,24 +136,38 @@ pub fn mjpeg_to_rgb(data: &[u8]) -> Result<RgbImage, String> {
     }
 }
 
-/// Whether a DHT segment comes before the first SOS (the marker walk stops at SOS: entropy-coded data follows).
-pub fn has_huffman_tables(data: &[u8]) -> bool {
+/// Walks the marker segments before the first SOS (entropy-coded data follows it): whether a DHT segment is among
+/// them, and where the SOS is.
+fn walk(data: &[u8]) -> (bool, Option<usize>) {
     let mut i = 2;
+    let mut dht = false;
     while i + 4 <= data.len() {
         if data[i] != 0xFF {
-            return false;
+            return (dht, None);
         }
-        let marker = data[i + 1];
-        match marker {
-            0xC4 => return true,
-            0xDA | 0xD9 => return false,
+        match data[i + 1] {
+            0xC4 => {
+                dht = true;
+                i += 2 + u16::from_be_bytes([data[i + 2], data[i + 3]]) as usize;
+            }
+            0xDA => return (dht, Some(i)),
+            0xD9 => return (dht, None),
             // Fill bytes and markers without a length.
             0xFF => i += 1,
             0x01 | 0xD0..=0xD7 => i += 2,
             _ => i += 2 + u16::from_be_bytes([data[i + 2], data[i + 3]]) as usize,
         }
     }
-    false
+    (dht, None)
+}
+
+/// Whether a DHT segment comes before the first SOS.
+pub fn has_huffman_tables(data: &[u8]) -> bool {
+    walk(data).0
+}
+
+fn scan_start(data: &[u8]) -> Option<usize> {
+    walk(data).1
 }
 
 #[cfg(test)]

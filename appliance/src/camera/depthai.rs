@@ -73,7 +73,6 @@ struct Shared {
     seq: u64,
     /// The latest frame the sidecar marked as the empty booth, else the first frame after the first start.
     plate: Option<Arc<Frame>>,
-    plate_marked: bool,
     stats: SidecarStats,
     stop: bool,
 }
@@ -220,6 +219,16 @@ fn supervise(config: &SidecarConfig, shared: &(Mutex<Shared>, Condvar)) {
                     s.stats.hello = None;
                 }
                 let failure = stream_frames(config, stream, shared);
+                // A sidecar that closed its end or reported an error is exiting: give it a moment so its own exit
+                // status is what the log shows; a hung or garbling one is killed at once.
+                if failure.ends_with("exited") || failure.starts_with("reported") {
+                    for _ in 0..25 {
+                        if child.try_wait().ok().flatten().is_some() {
+                            break;
+                        }
+                        std::thread::sleep(Duration::from_millis(10));
+                    }
+                }
                 let _ = child.kill();
                 let status = child.wait().map(|s| format!(" ({s})")).unwrap_or_default();
                 lock.lock().expect("not poisoned").stats.pid = None;
@@ -265,15 +274,17 @@ fn stream_frames(config: &SidecarConfig, stream: UnixStream, shared: &(Mutex<Sha
                 }
                 let frame = Arc::new(frame);
                 let mut s = lock.lock().expect("not poisoned");
+                s.stats.frames += 1;
+                // A marked plate is not a frame of whoever stands in the booth: it only replaces the plate.
                 if empty_booth {
-                    s.plate = Some(frame.clone());
-                    s.plate_marked = true;
-                } else if s.plate.is_none() {
+                    s.plate = Some(frame);
+                    continue;
+                }
+                if s.plate.is_none() {
                     s.plate = Some(frame.clone());
                 }
                 s.latest = Some(frame);
                 s.seq += 1;
-                s.stats.frames += 1;
                 drop(s);
                 cv.notify_all();
             }

@@ -198,6 +198,10 @@ impl V4l2Source {
     /// the camera's automatics (preview).
     pub fn lock_exposure(&mut self, locked: bool) -> Result<(), String> {
         self.locked = locked;
+        if self.stream.is_none() {
+            // Opening applies the wanted state.
+            return self.stream().map(drop);
+        }
         let name = self.name.clone();
         let s = self.stream()?;
         s.lock_exposure(locked).map_err(|e| format!("{name}: cannot set exposure and white balance: {e}"))
