@@ -168,6 +168,8 @@ pub struct Kiosk {
     buttons: Option<Buttons>,
     /// Which avatar the current (or last) visit got, for the operator's status.
     last_avatar: Option<AvatarKind>,
+    /// systemd's watchdog (`WatchdogSec=`): the ping interval (half the timeout) and the last ping.
+    watchdog: Option<(Duration, Instant)>,
 }
 
 fn log(message: &str) {
@@ -226,6 +228,7 @@ impl Kiosk {
             processed: 0,
             buttons,
             last_avatar: None,
+            watchdog: sd_notify::watchdog_enabled().map(|timeout| (timeout / 2, Instant::now())),
         };
         kiosk.recover()?;
         let state = kiosk.state.clone();
@@ -595,12 +598,27 @@ impl Kiosk {
         Ok(())
     }
 
+    /// Tells systemd the main loop is alive when a ping is due; returns the time until the next one. Only this loop
+    /// pings, so a loop that stalls (a deadlock, a blocking call) stops the pings and systemd restarts the daemon.
+    fn ping_watchdog(&mut self) -> Option<Duration> {
+        let (interval, last) = self.watchdog.as_mut()?;
+        if last.elapsed() >= *interval {
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
+            *last = Instant::now();
+        }
+        Some(interval.saturating_sub(last.elapsed()))
+    }
+
     /// The main loop, until [`Input::Shutdown`].
     pub fn run(&mut self) -> Result<(), String> {
         loop {
+            let ping_in = self.ping_watchdog();
+            // The watchdog test stalls the loop here (after the ping: once paused, no ping may follow).
+            self.faults.pause("main-loop");
             self.poll_buttons()?;
             let wait = self.timeout_left();
             let wait = self.buttons.as_ref().map_or(wait, |b| wait.min(b.due_in()));
+            let wait = ping_in.map_or(wait, |p| wait.min(p));
             match self.inputs.recv_timeout(wait) {
                 Ok(Input::Connected { client, tx }) => {
                     let _ = tx.try_send(Some(self.state_message()));
@@ -617,7 +635,7 @@ impl Kiosk {
                 Ok(Input::Command { client, id, command }) => self.command(client, id, command)?,
                 Ok(Input::Worker { session, result }) => self.worker_result(session, result)?,
                 Ok(Input::Shutdown) => break,
-                // Woken to poll the controller: the state's own timeout has not run out yet.
+                // Woken to poll the controller or ping the watchdog: the state's own timeout has not run out yet.
                 Err(RecvTimeoutError::Timeout) if !self.timeout_left().is_zero() => {}
                 Err(RecvTimeoutError::Timeout) => {
                     if let State::Error { cause: ErrorCause::CameraLost, .. } = self.state {
