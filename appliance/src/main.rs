@@ -5,6 +5,7 @@
 //! `lifelike COMMAND --help` describes each command.
 
 use lifelike_appliance::demo::{DemoOptions, run};
+use lifelike_core::texture::TextureProfile;
 use lifelike_sim::CameraModel;
 use std::ffi::OsString;
 use std::process::ExitCode;
@@ -16,6 +17,7 @@ const USAGE: &str = "usage:
                 [--min-height M] [--max-height M]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap]
+                [--texture booth|paper|ci|off] [--no-delight]
   lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
                 [--geometry booth|ci|off] [--controller none|hid|simulated]
   lifelike status [--config FILE | --socket PATH]
@@ -122,7 +124,9 @@ const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photograp
   --out DIR                 the run folder (default out/eval/SET-PROFILE)
   --geometry booth|paper|ci|off   the geometry stage's profile
   --no-depth, --no-thickness      switch a signal of the geometry stage off
-  --gap                           switch the prior's gap hull on";
+  --gap                           switch the prior's gap hull on
+  --texture booth|paper|ci|off    the texture stage's profile (off: the body's projected texture)
+  --no-delight                    keep the booth's light in the albedo (no de-lighting)";
 
 /// `--help` / `-h` for `demo` and `eval` (`reconstruct` parses its own), `lifelike help` and `lifelike --help`.
 fn help_text(args: &[String]) -> Option<String> {
@@ -146,8 +150,11 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         label: String::new(),
         geometry: None,
         signals: lifelike_core::geometry::Signals::default(),
+        texture: None,
+        delight: true,
     };
     let mut geometry: Option<String> = None;
+    let mut texture: Option<String> = None;
     let mut out = None;
     let mut it = args.iter();
     while let Some(flag) = it.next() {
@@ -189,6 +196,8 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--no-depth" => options.signals.depth = false,
             "--no-thickness" => options.signals.prior_thickness = false,
             "--gap" => options.signals.gap_hull = true,
+            "--texture" => texture = Some(value()?),
+            "--no-delight" => options.delight = false,
             other => return Err(format!("unknown option {other}\n{USAGE}")),
         }
     }
@@ -199,6 +208,14 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         Some(name) => Some(
             lifelike_core::geometry::GeometryProfile::named(name)
                 .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off"))?,
+        ),
+    };
+    options.texture = match texture.as_deref() {
+        None if options.profile == Profile::Small => TextureProfile::named("ci"),
+        None => TextureProfile::named("booth"),
+        Some("off") => None,
+        Some(name) => Some(
+            TextureProfile::named(name).ok_or_else(|| format!("--texture {name}: expected booth, paper, ci or off"))?,
         ),
     };
     let set = set.unwrap_or_else(|| if files.is_empty() { "dev".into() } else { "files".into() });

@@ -7,7 +7,11 @@ use crate::body::BodyModel;
 use crate::body_prior::{BodyPrior, BodyPriorInput, reconstruct as reconstruct_body_prior};
 use crate::error::Result;
 use crate::geometry::{ClothedGeometry, GeometryInput, GeometryProfile, Signals, extract, reconstruct_geometry};
+use crate::guidance::NoGuidance;
+use crate::image::LinearImage;
 use crate::person::PersonModels;
+use crate::texture::stage::{SurfaceRig, TextureReport};
+use crate::texture::{BoothLight, TextureInput, TextureProfile, reconstruct_texture};
 use std::time::{Duration, Instant};
 
 /// Which avatar a reconstruction wrote.
@@ -36,6 +40,8 @@ pub struct Reconstruction {
     pub clothed: Option<ClothedGeometry>,
     /// For each avatar mesh vertex, its vertex of `clothed` (empty for the body prior).
     pub surface_vertex: Vec<u32>,
+    /// The texture stage's figures, when it ran; otherwise the avatar carries the projected body texture.
+    pub texture: Option<TextureReport>,
     pub timings: Vec<(&'static str, Duration)>,
 }
 
@@ -43,11 +49,20 @@ pub struct StageOptions {
     /// None: the body prior only.
     pub geometry: Option<GeometryProfile>,
     pub signals: Signals,
+    /// TeCH's texture stage on the clothed surface (None: the body's projected texture in the body's UVs).
+    pub texture: Option<TextureProfile>,
+    /// The booth's light, to de-light the photo (None: its colours as they are).
+    pub light: Option<BoothLight>,
 }
 
 impl Default for StageOptions {
     fn default() -> Self {
-        StageOptions { geometry: Some(GeometryProfile::booth()), signals: Signals::default() }
+        StageOptions {
+            geometry: Some(GeometryProfile::booth()),
+            signals: Signals::default(),
+            texture: Some(TextureProfile::booth()),
+            light: None,
+        }
     }
 }
 
@@ -62,7 +77,15 @@ pub fn reconstruct(
     let Some(profile) = &options.geometry else {
         let avatar = prior.avatar.clone();
         let kind = AvatarKind::BodyPrior { reason: "geometry stage off".into() };
-        return Ok(Reconstruction { prior, avatar, kind, clothed: None, surface_vertex: Vec::new(), timings });
+        return Ok(Reconstruction {
+            prior,
+            avatar,
+            kind,
+            clothed: None,
+            surface_vertex: Vec::new(),
+            texture: None,
+            timings,
+        });
     };
     let t = Instant::now();
     let geometry_input = GeometryInput {
@@ -82,19 +105,60 @@ pub fn reconstruct(
         timings.push(("rig clothed surface", t.elapsed()));
         avatar.map(|a| (g, a))
     });
+    let outcome = outcome.and_then(|(g, mut rigged)| {
+        let Some(texture) = &options.texture else { return Ok((g, rigged, None)) };
+        let t = Instant::now();
+        let report = texture_clothed(body, input, &prior.mask, &g, &mut rigged, texture, options.light)?;
+        timings.push(("texture stage", t.elapsed()));
+        Ok((g, rigged, Some(report)))
+    });
     Ok(match outcome {
-        Ok((clothed, rigged)) => Reconstruction {
+        Ok((clothed, rigged, texture)) => Reconstruction {
             prior,
             avatar: rigged.avatar,
             kind: AvatarKind::Clothed,
             clothed: Some(clothed),
             surface_vertex: rigged.surface_vertex,
+            texture,
             timings,
         },
         Err(e) => {
             let avatar = prior.avatar.clone();
             let kind = AvatarKind::BodyPrior { reason: e.to_string() };
-            Reconstruction { prior, avatar, kind, clothed: None, surface_vertex: Vec::new(), timings }
+            Reconstruction { prior, avatar, kind, clothed: None, surface_vertex: Vec::new(), texture: None, timings }
         }
     })
+}
+
+/// Runs the texture stage on a rigged clothed surface and gives the avatar its atlas and albedo.
+fn texture_clothed(
+    body: &BodyModel,
+    input: &BodyPriorInput,
+    mask: &crate::matte::PersonMask,
+    clothed: &ClothedGeometry,
+    rigged: &mut extract::ClothedAvatar,
+    profile: &TextureProfile,
+    light: Option<BoothLight>,
+) -> Result<TextureReport> {
+    let rig = SurfaceRig::of(&rigged.avatar.mesh, &rigged.surface_vertex, clothed.positions.len())?;
+    let part = rig.dominant_part();
+    let photo = LinearImage::from_srgb8(input.photo);
+    let texture_input = TextureInput {
+        body,
+        posed: &clothed.positions,
+        bind: &rig.bind,
+        triangles: &clothed.triangles,
+        part: &part,
+        camera: input.camera,
+        photo: &photo,
+        mask,
+        light,
+        size: input.texture_size,
+    };
+    let textured = reconstruct_texture(&texture_input, profile, &mut NoGuidance, 0x7E_C4)?;
+    let (mesh, surface_vertex) = rig.mesh_with_atlas(&clothed.triangles, &textured.atlas);
+    rigged.avatar.mesh = mesh;
+    rigged.avatar.albedo = textured.albedo;
+    rigged.surface_vertex = surface_vertex;
+    Ok(textured.report)
 }

@@ -143,6 +143,11 @@ impl SimulatedBooth {
         &self.camera
     }
 
+    /// The booth's light on the guest: what a real booth's light calibration measures.
+    pub fn light(&self) -> lifelike_core::texture::BoothLight {
+        lifelike_core::texture::BoothLight { direction: self.light, ambient: 0.35, diffuse: 0.7 }
+    }
+
     pub fn subject(&self) -> Option<&Subject> {
         self.subject.as_ref()
     }
@@ -213,7 +218,7 @@ impl SimulatedBooth {
                         let n: Vec3 =
                             (0..3).map(|k| b[k] * mesh.normals[tri[k] as usize]).sum::<Vec3>().normalize_or_zero();
                         let uv: Vec2 = (0..3).map(|k| b[k] * mesh.uvs[tri[k] as usize]).sum();
-                        colour += self.albedo.sample(uv) * (0.35 + 0.7 * n.dot(self.light).max(0.0));
+                        colour += self.albedo.sample(uv) * self.light().shading(n);
                     }
                 }
                 let samples = (s * s) as f32;

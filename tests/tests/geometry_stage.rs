@@ -11,6 +11,7 @@ use lifelike_core::geometry::{GeometryInput, GeometryProfile, Signals, reconstru
 use lifelike_core::matte::PersonMask;
 use lifelike_core::person::PersonModels;
 use lifelike_core::pipeline::{AvatarKind, Reconstruction, StageOptions, reconstruct};
+use lifelike_core::texture::TextureProfile;
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
 use lifelike_tests::validate_glb;
 use std::sync::OnceLock;
@@ -44,7 +45,13 @@ fn run(booth: &mut SimulatedBooth, geometry: Option<GeometryProfile>) -> Reconst
         camera,
         texture_size: 256,
     };
-    reconstruct(models(), body(), &input, &StageOptions { geometry, signals: Signals::default() }).unwrap()
+    reconstruct(
+        models(),
+        body(),
+        &input,
+        &StageOptions { geometry, signals: Signals::default(), texture: TextureProfile::named("ci"), light: None },
+    )
+    .unwrap()
 }
 
 fn chamfer_cm(gt: &lifelike_core::mesh::SkinnedMesh, positions: &[glam::Vec3], triangles: &[[u32; 3]]) -> f32 {
@@ -231,7 +238,12 @@ fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, Strin
         models(),
         body(),
         &input,
-        &StageOptions { geometry: GeometryProfile::named("ci"), signals: Signals::default() },
+        &StageOptions {
+            geometry: GeometryProfile::named("ci"),
+            signals: Signals::default(),
+            texture: TextureProfile::named("ci"),
+            light: None,
+        },
     )
     .map_err(|e| e.to_string())
 }

@@ -16,6 +16,7 @@ use lifelike_core::image::LinearImage;
 use lifelike_core::mesh::{SeamSplit, SkinnedMesh};
 use lifelike_core::person::PersonModels;
 use lifelike_core::pipeline::{StageOptions, reconstruct};
+use lifelike_core::texture::TextureProfile;
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -51,6 +52,10 @@ pub struct EvalOptions {
     /// The geometry stage's profile for the pipeline row (None: the body prior).
     pub geometry: Option<GeometryProfile>,
     pub signals: Signals,
+    /// The texture stage's profile on the clothed surface (None: the body's projected texture).
+    pub texture: Option<TextureProfile>,
+    /// De-light the photo with the booth's (simulated) light.
+    pub delight: bool,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -61,6 +66,8 @@ pub struct Scores {
     pub psnr_db: f32,
     pub ssim: f32,
     pub flip: f32,
+    /// PSNR of the unlit albedo render in the input camera (what the camera saw), over the person.
+    pub input_psnr_db: f32,
 }
 
 #[derive(Clone, Debug)]
@@ -148,7 +155,12 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             texture_size,
         };
         let t = Instant::now();
-        let stages = StageOptions { geometry: options.geometry.clone(), signals: options.signals };
+        let stages = StageOptions {
+            geometry: options.geometry.clone(),
+            signals: options.signals,
+            texture: options.texture.clone(),
+            light: options.delight.then(|| booth.light()),
+        };
         let run = reconstruct(&models, &body, &input, &stages).map_err(|e| format!("{name}: {e}"))?;
         let total_ms = t.elapsed().as_secs_f64() * 1e3;
         let mut stages_ms: Vec<(String, f64)> =
@@ -179,6 +191,23 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
                 r.start.mask_iou,
                 r.end.mask_iou,
                 r.timings.iter().map(|(n, d)| format!("{n} {:.2}s", d.as_secs_f64())).collect::<Vec<_>>()
+            );
+        }
+        if let Some(t) = &run.texture {
+            eprintln!(
+                "  texture: {} charts, {:.0} texels/m, stretch <= {:.2}, {} trusted px ({} excluded by m_occ), {:.0}% of texels seen, {} steps, L_recon {:.4} -> {:.4}, L_CD {:.4} -> {:.4}; {:?}",
+                t.charts,
+                t.texels_per_metre,
+                t.worst_stretch,
+                t.recon_pixels,
+                t.occluded_pixels,
+                100.0 * t.seen_fraction,
+                t.steps,
+                t.l_recon[0],
+                t.l_recon[1],
+                t.l_cd[0],
+                t.l_cd[1],
+                t.timings.iter().map(|(n, d)| format!("{n} {:.2}s", d.as_secs_f64())).collect::<Vec<_>>()
             );
         }
 
@@ -217,12 +246,23 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         let gt_normals = score::normal_views(truth.mesh, &views);
         save_png(&dir.join("gt_colour.png"), &LinearImage::hstack(&gt_colour))?;
         save_png(&dir.join("gt_normals.png"), &LinearImage::hstack(&gt_normals))?;
+        let input_view = [camera; 1];
+        let gt_input = score::colour_views(truth.mesh, truth.albedo, &input_view);
         let mut scored = Vec::new();
         for (method, (mesh, albedo)) in &methods {
             let file = method.replace(' ', "_");
             let colour = score::colour_views(mesh, albedo, &views);
             let normals = score::normal_views(mesh, &views);
-            let s = score::score(truth.mesh, mesh, &views, &gt_colour, &colour, &gt_normals, &normals)?;
+            let mut s = score::score(truth.mesh, mesh, &views, &gt_colour, &colour, &gt_normals, &normals)?;
+            let input_colour = score::colour_views(mesh, albedo, &input_view);
+            s.scores.input_psnr_db = score::input_view_psnr(truth.mesh, &camera, &gt_input[0], &input_colour[0])?;
+            if *method == "pipeline" {
+                save_png(&dir.join("pipeline_closeups.png"), &LinearImage::hstack(&score::closeups(mesh, albedo)))?;
+                save_png(
+                    &dir.join("gt_closeups.png"),
+                    &LinearImage::hstack(&score::closeups(truth.mesh, truth.albedo)),
+                )?;
+            }
             save_png(&dir.join(format!("{file}_colour.png")), &LinearImage::hstack(&colour))?;
             save_png(&dir.join(format!("{file}_normals.png")), &LinearImage::hstack(&normals))?;
             save_png(&dir.join(format!("{file}_normal_error.png")), &LinearImage::hstack(&s.normal_error_maps))?;
@@ -260,6 +300,7 @@ pub fn means(results: &[SubjectResult]) -> Vec<(String, Scores)> {
                     psnr_db: mean(|s| s.psnr_db),
                     ssim: mean(|s| s.ssim),
                     flip: mean(|s| s.flip),
+                    input_psnr_db: mean(|s| s.input_psnr_db),
                 },
             )
         })
@@ -267,7 +308,7 @@ pub fn means(results: &[SubjectResult]) -> Vec<(String, Scores)> {
 }
 
 fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, total_s: f64) -> (String, String) {
-    let scores_json = |s: &Scores| json!({"chamfer_cm": s.chamfer_cm, "p2s_cm": s.p2s_cm, "normal": s.normal, "psnr_db": s.psnr_db, "ssim": s.ssim, "flip": s.flip});
+    let scores_json = |s: &Scores| json!({"chamfer_cm": s.chamfer_cm, "p2s_cm": s.p2s_cm, "normal": s.normal, "psnr_db": s.psnr_db, "ssim": s.ssim, "flip": s.flip, "input_psnr_db": s.input_psnr_db});
     let mean = means(results);
     let doc = json!({
         "label": options.label,
@@ -284,8 +325,8 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
     });
     let mut md = format!(
         "# Evaluation `{}`: profile {}, {:?}\n\nChamfer and P2S in cm (ICON protocol, same camera frame, no ICP); normal error over 4 views \
-         at 512x512; PSNR (dB, foreground), SSIM (foreground box) and FLIP over the same 4 colour views. The pipeline is the body \
-         prior until the TeCH stages land. Peak RSS {:.0} MB, total {:.1} s.\n\n| subject | method | Chamfer | P2S | Normal | PSNR | SSIM | FLIP | reconstruct s |\n|---|---|---|---|---|---|---|---|---|\n",
+         at 512x512; PSNR (dB, foreground), SSIM (foreground box) and FLIP over the same 4 colour views of the unlit albedo; \
+         input PSNR: the same in the input camera. Peak RSS {:.0} MB, total {:.1} s.\n\n| subject | method | Chamfer | P2S | Normal | PSNR | SSIM | FLIP | input PSNR | reconstruct s |\n|---|---|---|---|---|---|---|---|---|---|\n",
         options.label,
         options.profile.name(),
         options.camera,
@@ -294,13 +335,14 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
     );
     let row = |md: &mut String, subject: &str, method: &str, s: &Scores, seconds: Option<f64>| {
         md.push_str(&format!(
-            "| {subject} | {method} | {:.2} | {:.2} | {:.4} | {:.2} | {:.4} | {:.4} | {} |\n",
+            "| {subject} | {method} | {:.2} | {:.2} | {:.4} | {:.2} | {:.4} | {:.4} | {:.2} | {} |\n",
             s.chamfer_cm,
             s.p2s_cm,
             s.normal,
             s.psnr_db,
             s.ssim,
             s.flip,
+            s.input_psnr_db,
             seconds.map_or(String::new(), |t| format!("{t:.2}"))
         ));
     };
@@ -318,7 +360,7 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
     kinds.sort_unstable();
     kinds.dedup();
     if kinds.len() > 1 {
-        md.push_str("\n### Per garment kind (means)\n\n| kind | method | Chamfer | P2S | Normal | PSNR | SSIM | FLIP | |\n|---|---|---|---|---|---|---|---|---|\n");
+        md.push_str("\n### Per garment kind (means)\n\n| kind | method | Chamfer | P2S | Normal | PSNR | SSIM | FLIP | input PSNR | |\n|---|---|---|---|---|---|---|---|---|---|\n");
         for kind in kinds {
             let group: Vec<SubjectResult> = results.iter().filter(|r| r.kind == kind).cloned().collect();
             for (m, s) in &means(&group) {

@@ -29,7 +29,7 @@ pub fn views(gt: &SkinnedMesh) -> [Camera; 4] {
 }
 
 /// Unlit albedo renders on black: colour metrics compare texture, not lighting.
-pub fn colour_views(mesh: &SkinnedMesh, albedo: &LinearImage, views: &[Camera; 4]) -> Vec<LinearImage> {
+pub fn colour_views(mesh: &SkinnedMesh, albedo: &LinearImage, views: &[Camera]) -> Vec<LinearImage> {
     let unlit = Light { direction: Vec3::Z, ambient: 1.0, diffuse: 0.0, background: Vec3::ZERO };
     views.iter().map(|c| shade_textured(mesh, albedo, c, &unlit)).collect()
 }
@@ -98,8 +98,45 @@ pub fn score(
             psnr_db: psnr_sum,
             ssim: ssim_sum,
             flip: flip_sum,
+            input_psnr_db: 0.0,
         },
         normal_error_maps: normal_maps,
         flip_maps,
     })
+}
+
+/// PSNR of a method's unlit render in the input camera against the truth's, over the truth's pixels.
+pub fn input_view_psnr(
+    gt: &SkinnedMesh,
+    camera: &Camera,
+    gt_colour: &LinearImage,
+    colour: &LinearImage,
+) -> Result<f32, String> {
+    let foreground: Vec<bool> =
+        rasterize(camera, &gt.positions, &gt.triangles).triangle.iter().map(|&t| t != NO_TRIANGLE).collect();
+    Ok(psnr(gt_colour, colour, &foreground).map_err(err)?.min(100.0))
+}
+
+/// Lit close-ups of the face and both hands from the front, 256x256, for looking at detail and seams.
+pub fn closeups(mesh: &SkinnedMesh, albedo: &LinearImage) -> Vec<LinearImage> {
+    let (lo, hi) = mesh.bounds();
+    let centre_x = 0.5 * (lo.x + hi.x);
+    let head =
+        mesh.positions.iter().filter(|p| p.y > hi.y - 0.15).fold((Vec3::ZERO, 0.0), |(s, n), p| (s + *p, n + 1.0));
+    let head = if head.1 > 0.0 { head.0 / head.1 - Vec3::Y * 0.02 } else { Vec3::new(centre_x, hi.y - 0.1, 0.0) };
+    // The hands: the points furthest to each side below the shoulders.
+    let below = |p: &&Vec3| p.y < hi.y - 0.35;
+    let left =
+        mesh.positions.iter().filter(below).fold(Vec3::splat(f32::INFINITY), |a, p| if p.x < a.x { *p } else { a });
+    let right =
+        mesh.positions.iter().filter(below).fold(Vec3::splat(f32::NEG_INFINITY), |a, p| if p.x > a.x { *p } else { a });
+    let mut out = Vec::new();
+    for (target, distance) in [(head, 0.55), (left, 0.45), (right, 0.45)] {
+        if !target.is_finite() {
+            continue;
+        }
+        let camera = Camera::look_at(target + Vec3::Z * distance, target, Vec3::Y, 256, 256, 30.0);
+        out.push(shade_textured(mesh, albedo, &camera, &Light::default()));
+    }
+    out
 }

@@ -1,4 +1,12 @@
-//! Albedo textures in the body's UV space: a seeded procedural outfit for the demo, baked texel by texel.
+//! Albedo textures: in the body's UV space, a seeded procedural outfit for the demo and the body-prior's photo
+//! projection; on the clothed surface, TeCH's texture stage ([`stage`]) with its own atlas ([`atlas`]) and
+//! losses ([`losses`]).
+
+pub mod atlas;
+pub mod losses;
+pub mod stage;
+
+pub use stage::{BoothLight, TextureInput, TextureProfile, TexturedSurface, reconstruct_texture};
 
 use crate::body::BodyModel;
 use crate::image::LinearImage;

@@ -1,0 +1,666 @@
+//! TeCH's texture stage (section 3.4) on the clothed surface of the geometry stage: a UV atlas for the new
+//! topology, the photo de-lit with the booth's light, Ψ_c (hash grid + MLP, in the A-pose space M_A as the paper)
+//! optimised with the occlusion-aware L_recon on the input view, L_SDS through the [`Guidance`] trait on sampled
+//! views of M_in and M_A, and L_CD on those views late in the schedule; then baked into the atlas.
+//!
+//! Without diffusion weights the unseen side needs a stand-in for L_SDS: [`l_continue`] pulls Ψ_c at unseen
+//! texels towards the colour of the garment they belong to — the photo's colour of the same body part in front of
+//! them where there is one (so stripes and checks carry round), the part's seen mean otherwise, hair on the back
+//! of the head — never one colour smeared over the body.
+
+use super::atlas::{Atlas, GUTTER, build_atlas};
+use super::losses::{l_cd, l_recon};
+use crate::body::BodyModel;
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::field::adam::Adam;
+use crate::field::hash_grid::HashGridConfig;
+use crate::field::mlp::MlpConfig;
+use crate::field::network::{Field, FieldConfig, Tape};
+use crate::guidance::{CameraSampler, Guidance};
+use crate::image::LinearImage;
+use crate::matte::{PersonMask, distance_to};
+use crate::render::raster::{NO_TRIANGLE, rasterize};
+use crate::rng::SplitMix64;
+use glam::{Vec2, Vec3};
+use std::time::{Duration, Instant};
+
+/// The booth's light as the camera saw the guest: shading = ambient + diffuse · max(0, n · direction).
+/// The simulator knows its own; a real booth measures it once (see README, "Calibrating the light").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoothLight {
+    /// Unit vector towards the light, world frame.
+    pub direction: Vec3,
+    pub ambient: f32,
+    pub diffuse: f32,
+}
+
+impl BoothLight {
+    pub fn shading(&self, normal: Vec3) -> f32 {
+        self.ambient + self.diffuse * normal.dot(self.direction).max(0.0)
+    }
+
+    /// The albedo that, lit by this light on a surface of `normal`, gives `observed`.
+    pub fn delight(&self, observed: Vec3, normal: Vec3) -> Vec3 {
+        (observed / self.shading(normal).max(0.05)).clamp(Vec3::ZERO, Vec3::ONE)
+    }
+}
+
+/// Every weight and schedule of the stage in one place.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextureProfile {
+    pub name: &'static str,
+    pub field: FieldConfig,
+    /// t_texture: steps in all; L_CD is on in the last `steps_cd` of them (the paper's t_CD).
+    pub steps: usize,
+    pub steps_cd: usize,
+    pub lambda_recon: f32,
+    pub lambda_continue: f32,
+    pub lambda_cd: f32,
+    pub lambda_sds: f32,
+    pub table_lr: f32,
+    pub mlp_lr: f32,
+    /// Points of each loss per step.
+    pub recon_batch: usize,
+    pub continue_batch: usize,
+    /// Side of the sampled views (L_CD, L_SDS) and photo colours L_CD compares with.
+    pub view_size: u32,
+    pub cd_photo_colours: usize,
+    /// Seen texels keep the de-lit photo itself (the exact per-texel minimiser of L_recon, sharper than Ψ_c at
+    /// the booth's step count); Ψ_c paints the rest.
+    pub keep_seen_texels: bool,
+    pub time_budget: Duration,
+}
+
+impl TextureProfile {
+    /// The appendix: Ψ_c with 16 levels to 2048, 7000 steps, λ_recon 2e4, L_CD (λ 1e6 in the paper's units)
+    /// in the last 2000, Adam at 1e-3; everything from Ψ_c.
+    pub fn paper() -> Self {
+        TextureProfile {
+            name: "paper",
+            field: FieldConfig::tech_colour(),
+            steps: 7000,
+            steps_cd: 2000,
+            lambda_recon: 2e4,
+            lambda_continue: 0.0,
+            lambda_cd: 1e6,
+            lambda_sds: 1.0,
+            table_lr: 1e-3,
+            mlp_lr: 1e-3,
+            recon_batch: 1 << 16,
+            continue_batch: 0,
+            view_size: 512,
+            cd_photo_colours: 4096,
+            keep_seen_texels: false,
+            time_budget: Duration::from_secs(24 * 3600),
+        }
+    }
+
+    /// The booth: a smaller Ψ_c, a few hundred steps at a larger learning rate, the continuation stand-in for
+    /// SDS, 15 s at most.
+    pub fn booth() -> Self {
+        let grid = HashGridConfig {
+            dims: 3,
+            levels: 12,
+            features_per_level: 2,
+            log2_table_size: 18,
+            base_resolution: 16,
+            max_resolution: 512,
+        };
+        TextureProfile {
+            name: "booth",
+            field: FieldConfig { mlp: MlpConfig::tech_colour(grid.output_dim() as u32), grid },
+            steps: 160,
+            steps_cd: 50,
+            lambda_recon: 1.0,
+            lambda_continue: 0.5,
+            lambda_cd: 0.05,
+            lambda_sds: 1.0,
+            table_lr: 2e-2,
+            mlp_lr: 5e-3,
+            recon_batch: 4096,
+            continue_batch: 4096,
+            view_size: 96,
+            cd_photo_colours: 1024,
+            keep_seen_texels: true,
+            time_budget: Duration::from_secs(15),
+        }
+    }
+
+    /// For tests: the booth's losses on a short schedule.
+    pub fn ci() -> Self {
+        TextureProfile {
+            name: "ci",
+            steps: 40,
+            steps_cd: 15,
+            recon_batch: 4096,
+            continue_batch: 4096,
+            view_size: 64,
+            cd_photo_colours: 512,
+            ..Self::booth()
+        }
+    }
+
+    pub fn named(name: &str) -> Option<Self> {
+        match name {
+            "booth" => Some(Self::booth()),
+            "paper" => Some(Self::paper()),
+            "ci" => Some(Self::ci()),
+            _ => None,
+        }
+    }
+}
+
+pub struct TextureInput<'a> {
+    pub body: &'a BodyModel,
+    /// The clothed surface as in the photo (world metres) and the same vertices in the A-pose (M_A).
+    pub posed: &'a [Vec3],
+    pub bind: &'a [Vec3],
+    pub triangles: &'a [[u32; 3]],
+    /// The body bone that moves each vertex most.
+    pub part: &'a [usize],
+    pub camera: Camera,
+    /// The photo, linear RGB, and the person mask.
+    pub photo: &'a LinearImage,
+    pub mask: &'a PersonMask,
+    /// None: the photo's colours are taken as they are (the light stays baked in).
+    pub light: Option<BoothLight>,
+    pub size: u32,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct TextureReport {
+    pub charts: usize,
+    pub texels_per_metre: f32,
+    pub worst_stretch: f32,
+    /// Pixels of the input view under the occlusion mask, and those the mask excluded (covered, in the person).
+    pub recon_pixels: usize,
+    pub occluded_pixels: usize,
+    /// Fraction of the surface's texels seen in the photo.
+    pub seen_fraction: f32,
+    pub steps: usize,
+    pub l_recon: [f32; 2],
+    pub l_cd: [f32; 2],
+    pub timings: Vec<(&'static str, Duration)>,
+}
+
+pub struct TexturedSurface {
+    pub atlas: Atlas,
+    pub albedo: LinearImage,
+    pub report: TextureReport,
+}
+
+/// m_occ of L_recon: the input view's pixels that may pull on Ψ_c. A pixel counts when the surface covers it,
+/// the photo's mask has it at least 2 px inside the person (outline pixels mix in the backdrop), the surface
+/// there faces the camera (grazing views smear), and it is more than 2 px from an occlusion boundary of the
+/// surface — where a small misalignment of the geometry paints one part with another's colour (the paper's
+/// "self-occluded areas").
+pub fn occlusion_mask(camera: &Camera, posed: &[Vec3], triangles: &[[u32; 3]], mask: &PersonMask) -> Vec<bool> {
+    let (w, h) = (camera.width, camera.height);
+    let raster = rasterize(camera, posed, triangles);
+    let background: Vec<bool> = mask.inside.iter().map(|&m| !m).collect();
+    let inside_depth = distance_to(&background, w, h);
+    // Depth jumps of more than 4 cm between neighbouring pixels mark occlusion boundaries.
+    let mut boundary = vec![false; (w * h) as usize];
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            let i = (y * w as i64 + x) as usize;
+            if raster.triangle[i] == NO_TRIANGLE {
+                continue;
+            }
+            for (dx, dy) in [(1, 0), (0, 1), (-1, 0), (0, -1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                let j = (ny * w as i64 + nx) as usize;
+                if raster.triangle[j] != NO_TRIANGLE && raster.depth[j] - raster.depth[i] > 0.04 {
+                    boundary[i] = true;
+                }
+            }
+        }
+    }
+    let near_boundary = distance_to(&boundary, w, h);
+    let eye = camera.eye();
+    let face_normal = |t: u32| {
+        let [a, b, c] = triangles[t as usize].map(|v| posed[v as usize]);
+        ((b - a).cross(c - a).normalize_or_zero(), (a + b + c) / 3.0)
+    };
+    (0..(w * h) as usize)
+        .map(|i| {
+            let t = raster.triangle[i];
+            if t == NO_TRIANGLE || inside_depth[i] < 2.0 || near_boundary[i] <= 2.0 {
+                return false;
+            }
+            let (n, c) = face_normal(t);
+            n.dot((eye - c).normalize_or_zero()) > 0.3
+        })
+        .collect()
+}
+
+/// The continuation stand-in for L_SDS on unseen texels: mean squared distance of Ψ_c to the garment targets.
+pub fn l_continue(predicted: &[Vec3], target: &[Vec3]) -> (f32, Vec<Vec3>) {
+    l_recon(predicted, target)
+}
+
+fn smoothed_normals(positions: &[Vec3], triangles: &[[u32; 3]], passes: usize) -> Vec<Vec3> {
+    let mut n = crate::mesh::vertex_normals(positions, triangles);
+    let edges = crate::topology::EdgeTable::of(triangles).edges;
+    for _ in 0..passes {
+        let mut sum = n.clone();
+        for &[a, b] in &edges {
+            sum[a as usize] += n[b as usize];
+            sum[b as usize] += n[a as usize];
+        }
+        n = sum.iter().map(|s| s.normalize_or_zero()).collect();
+    }
+    n
+}
+
+/// Points of M_A into Ψ_c's unit cube.
+struct Domain {
+    lo: Vec3,
+    scale: Vec3,
+}
+
+impl Domain {
+    fn of(points: &[Vec3]) -> Domain {
+        let lo = points.iter().fold(Vec3::splat(f32::INFINITY), |a, &p| a.min(p)) - 0.02;
+        let hi = points.iter().fold(Vec3::splat(f32::NEG_INFINITY), |a, &p| a.max(p)) + 0.02;
+        Domain { lo, scale: (hi - lo).max(Vec3::splat(1e-3)).recip() }
+    }
+    fn push(&self, p: Vec3, x: &mut Vec<f32>) {
+        let q = ((p - self.lo) * self.scale).clamp(Vec3::ZERO, Vec3::ONE);
+        x.extend_from_slice(&q.to_array());
+    }
+}
+
+/// Trains on one batch: forward, ∂L/∂colour from `loss`, backward into the accumulated gradients.
+fn accumulate(
+    field: &Field<f32>,
+    x: &[f32],
+    tape: &mut Tape<f32>,
+    grads: &mut crate::field::network::FieldGrads<f32>,
+    weight: f32,
+    loss: impl FnOnce(&[Vec3]) -> (f32, Vec<Vec3>),
+) -> f32 {
+    if x.is_empty() || weight == 0.0 {
+        return 0.0;
+    }
+    field.forward_train(x, tape);
+    let colours: Vec<Vec3> = tape.out.chunks(3).map(Vec3::from_slice).collect();
+    let (l, g) = loss(&colours);
+    let d_out: Vec<f32> = g.iter().flat_map(|v| (*v * weight).to_array()).collect();
+    field.backward(x, tape, &d_out, grads, None);
+    l
+}
+
+/// The texture stage: atlas, Ψ_c optimised, baked albedo.
+pub fn reconstruct_texture(
+    input: &TextureInput,
+    profile: &TextureProfile,
+    guidance: &mut dyn Guidance,
+    seed: u64,
+) -> Result<TexturedSurface> {
+    let started = Instant::now();
+    let mut report = TextureReport::default();
+    let (posed, bind, triangles) = (input.posed, input.bind, input.triangles);
+    if posed.len() != bind.len() || input.part.len() != posed.len() || triangles.is_empty() {
+        return Err(Error::Invalid("texture stage: the posed, A-pose and part arrays differ in length".into()));
+    }
+    profile.field.validate()?;
+    let camera = &input.camera;
+    let (w, h) = (camera.width, camera.height);
+    if (input.photo.width, input.photo.height) != (w, h) || (input.mask.width, input.mask.height) != (w, h) {
+        return Err(Error::Invalid("texture stage: photo, mask and camera sizes differ".into()));
+    }
+
+    let t = Instant::now();
+    let atlas = build_atlas(bind, triangles, input.size);
+    report.charts = atlas.charts;
+    report.texels_per_metre = atlas.texels_per_metre;
+    report.worst_stretch = atlas.worst_stretch(bind, triangles);
+    report.timings.push(("atlas", t.elapsed()));
+
+    // The input view: which pixels pull (m_occ), their points on M_A and their de-lit colours.
+    let t = Instant::now();
+    let raster = rasterize(camera, posed, triangles);
+    let m_occ = occlusion_mask(camera, posed, triangles, input.mask);
+    let normals = smoothed_normals(posed, triangles, 10);
+    let delit_at = |pixel: usize, tri: u32, b: [f32; 3]| -> Vec3 {
+        let c = input.photo.pixels[pixel];
+        match input.light {
+            Some(light) => {
+                let n = (0..3).map(|k| b[k] * normals[triangles[tri as usize][k] as usize]).sum::<Vec3>();
+                light.delight(c, n.normalize_or_zero())
+            }
+            None => c,
+        }
+    };
+    let mut delit = vec![None; (w * h) as usize];
+    let (mut obs_points, mut obs_colours) = (Vec::new(), Vec::new());
+    for i in 0..(w * h) as usize {
+        let tri = raster.triangle[i];
+        if tri == NO_TRIANGLE {
+            continue;
+        }
+        if !m_occ[i] {
+            report.occluded_pixels += input.mask.inside[i] as usize;
+            continue;
+        }
+        let b = raster.barycentric[i];
+        let c = delit_at(i, tri, b);
+        delit[i] = Some(c);
+        obs_points.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum::<Vec3>());
+        obs_colours.push(c);
+    }
+    report.recon_pixels = obs_points.len();
+    if obs_points.len() < 100 {
+        return Err(Error::Invalid(format!(
+            "texture stage: only {} pixels of the photo can be trusted on the surface",
+            obs_points.len()
+        )));
+    }
+
+    // Texels: their points in both poses, part, and whether the photo sees them.
+    let texels = atlas.texels();
+    let eye = camera.eye();
+    let part_of = |tri: u32, b: [f32; 3]| {
+        let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
+        input.part[triangles[tri as usize][k] as usize]
+    };
+    #[derive(Clone, Copy)]
+    enum Seen {
+        Yes(Vec3),
+        /// Unseen; the de-lit photo colour of the same part in front of it, if any.
+        No(Option<Vec3>),
+    }
+    let mut texel_state = Vec::with_capacity(texels.len());
+    let mut part_sum = vec![(Vec3::ZERO, 0u32); input.body.bones.len()];
+    for &(_, tri, b) in &texels {
+        let corners = triangles[tri as usize];
+        let p: Vec3 = (0..3).map(|k| b[k] * posed[corners[k] as usize]).sum();
+        let n: Vec3 = (0..3).map(|k| b[k] * normals[corners[k] as usize]).sum::<Vec3>().normalize_or_zero();
+        let part = part_of(tri, b);
+        let (xy, z) = camera.project(p);
+        let (px, py) = (xy.x.floor() as i64, xy.y.floor() as i64);
+        if z <= 0.0 || px < 0 || py < 0 || px >= w as i64 || py >= h as i64 {
+            texel_state.push(Seen::No(None));
+            continue;
+        }
+        let pixel = (py as u32 * w + px as u32) as usize;
+        let visible = raster.triangle[pixel] != NO_TRIANGLE && z <= raster.depth[pixel] + 0.01;
+        if visible && n.dot((eye - p).normalize_or_zero()) > 0.3 && delit[pixel].is_some() {
+            let c = input.photo.sample(xy / Vec2::new(w as f32, h as f32));
+            let c = match input.light {
+                Some(light) => light.delight(c, n),
+                None => c,
+            };
+            part_sum[part].0 += c;
+            part_sum[part].1 += 1;
+            texel_state.push(Seen::Yes(c));
+            continue;
+        }
+        let front = raster.triangle[pixel];
+        let same_part = front != NO_TRIANGLE && part_of(front, raster.barycentric[pixel]) == part;
+        texel_state.push(Seen::No(if same_part && !is_head(input.body, part) { delit[pixel] } else { None }));
+    }
+    let seen = texel_state.iter().filter(|s| matches!(s, Seen::Yes(_))).count();
+    report.seen_fraction = seen as f32 / texels.len().max(1) as f32;
+
+    // Hair: the seen colour of the top of the head; the back of the head above the ears takes it.
+    let head_texels: Vec<(Vec3, Vec3)> = texels
+        .iter()
+        .zip(&texel_state)
+        .filter_map(|(&(_, tri, b), s)| {
+            let p: Vec3 = (0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum();
+            match s {
+                Seen::Yes(c) if is_head(input.body, part_of(tri, b)) => Some((p, *c)),
+                _ => None,
+            }
+        })
+        .collect();
+    let head_span =
+        head_texels.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), (p, _)| (lo.min(p.y), hi.max(p.y)));
+    let hair = {
+        let top: Vec<Vec3> = head_texels
+            .iter()
+            .filter(|(p, _)| p.y > head_span.1 - 0.25 * (head_span.1 - head_span.0))
+            .map(|(_, c)| *c)
+            .collect();
+        (!top.is_empty()).then(|| top.iter().sum::<Vec3>() / top.len() as f32)
+    };
+    let part_mean = |mut bone: usize| loop {
+        let (sum, count) = part_sum[bone];
+        if count > 0 {
+            break sum / count as f32;
+        }
+        match input.body.bones[bone].parent {
+            Some(p) => bone = p,
+            None => break obs_colours.iter().sum::<Vec3>() / obs_colours.len() as f32,
+        }
+    };
+    let (mut cont_points, mut cont_colours) = (Vec::new(), Vec::new());
+    let mut targets: Vec<Option<Vec3>> = Vec::with_capacity(texels.len());
+    for (&(_, tri, b), s) in texels.iter().zip(&texel_state) {
+        let p_bind: Vec3 = (0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum();
+        let part = part_of(tri, b);
+        let target = match *s {
+            Seen::Yes(c) => {
+                targets.push(Some(c));
+                continue;
+            }
+            Seen::No(Some(c)) => c,
+            Seen::No(None) => match hair {
+                Some(hair)
+                    if is_head(input.body, part) && p_bind.y > head_span.0 + 0.45 * (head_span.1 - head_span.0) =>
+                {
+                    hair
+                }
+                _ => part_mean(part),
+            },
+        };
+        targets.push(None);
+        cont_points.push(p_bind);
+        cont_colours.push(target);
+    }
+    report.timings.push(("observations", t.elapsed()));
+
+    // Ψ_c on M_A.
+    let t = Instant::now();
+    let domain = Domain::of(bind);
+    let mut field = Field::<f32>::new(profile.field.clone(), seed)?;
+    let mut adam = Adam::for_field(&field, profile.table_lr, profile.mlp_lr, 5e-4);
+    let mut grads = field.zero_grads();
+    let mut tape = Tape::default();
+    let mut rng = SplitMix64::new(seed ^ 0x7E37);
+    let centre = bind.iter().sum::<Vec3>() / bind.len() as f32;
+    let height =
+        bind.iter().fold(f32::NEG_INFINITY, |a, p| a.max(p.y)) - bind.iter().fold(f32::INFINITY, |a, p| a.min(p.y));
+    let head = head_texels.iter().map(|(p, _)| *p).sum::<Vec3>() / head_texels.len().max(1) as f32;
+    let mut sampler =
+        CameraSampler::new(centre, if head_texels.is_empty() { centre } else { head }, height, profile.view_size, seed);
+    let cd_colours: Vec<Vec3> = (0..profile.cd_photo_colours.min(obs_colours.len()))
+        .map(|_| obs_colours[(rng.next_u64() % obs_colours.len() as u64) as usize])
+        .collect();
+    let posed_domain_points = |view_mesh_posed: bool, camera: &Camera| -> Vec<Vec3> {
+        let mesh = if view_mesh_posed { posed } else { bind };
+        let r = rasterize(camera, mesh, triangles);
+        r.triangle
+            .iter()
+            .zip(&r.barycentric)
+            .filter(|(t, _)| **t != NO_TRIANGLE)
+            .map(|(&t, b)| (0..3).map(|k| b[k] * bind[triangles[t as usize][k] as usize]).sum())
+            .collect()
+    };
+    let mut x = Vec::new();
+    for step in 0..profile.steps {
+        if started.elapsed() > profile.time_budget {
+            break;
+        }
+        grads.zero();
+        // L_recon on a batch of the trusted pixels.
+        x.clear();
+        let batch: Vec<usize> = (0..profile.recon_batch.min(obs_points.len()))
+            .map(|_| (rng.next_u64() % obs_points.len() as u64) as usize)
+            .collect();
+        for &i in &batch {
+            domain.push(obs_points[i], &mut x);
+        }
+        let targets_batch: Vec<Vec3> = batch.iter().map(|&i| obs_colours[i]).collect();
+        let lr = accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_recon, |c| l_recon(c, &targets_batch));
+        if step == 0 {
+            report.l_recon[0] = lr;
+        }
+        report.l_recon[1] = lr;
+        // The continuation stand-in on unseen texels.
+        if !cont_points.is_empty() && profile.lambda_continue > 0.0 {
+            x.clear();
+            let batch: Vec<usize> =
+                (0..profile.continue_batch).map(|_| (rng.next_u64() % cont_points.len() as u64) as usize).collect();
+            for &i in &batch {
+                domain.push(cont_points[i], &mut x);
+            }
+            let tb: Vec<Vec3> = batch.iter().map(|&i| cont_colours[i]).collect();
+            accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_continue, |c| l_continue(c, &tb));
+        }
+        // Sampled views, alternately of M_in and M_A: L_SDS when a guidance is there, L_CD late.
+        let cd_on = step + profile.steps_cd >= profile.steps && profile.lambda_cd > 0.0;
+        if cd_on || guidance.is_active() {
+            let view = sampler.sample();
+            let points = posed_domain_points(step % 2 == 0, &view.camera);
+            x.clear();
+            for &p in &points {
+                domain.push(p, &mut x);
+            }
+            if cd_on {
+                let l = accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_cd, |c| l_cd(c, &cd_colours));
+                if report.l_cd[0] == 0.0 {
+                    report.l_cd[0] = l;
+                }
+                report.l_cd[1] = l;
+            }
+            if guidance.is_active() && profile.lambda_sds > 0.0 {
+                // The guidance sees the whole view image; only the foreground's gradient reaches Ψ_c.
+                let r = rasterize(&view.camera, if step % 2 == 0 { posed } else { bind }, triangles);
+                field.forward_train(&x, &mut tape);
+                let mut image = vec![0.0f32; (view.camera.width * view.camera.height * 3) as usize];
+                let fg: Vec<usize> = (0..r.triangle.len()).filter(|&i| r.triangle[i] != NO_TRIANGLE).collect();
+                for (k, &i) in fg.iter().enumerate() {
+                    image[3 * i..3 * i + 3].copy_from_slice(&tape.out[3 * k..3 * k + 3]);
+                }
+                if let Some(g) = guidance.sds_gradient(&image, &view, false, step) {
+                    let d_out: Vec<f32> =
+                        fg.iter().flat_map(|&i| [0, 1, 2].map(|c| profile.lambda_sds * g[3 * i + c])).collect();
+                    field.backward(&x, &mut tape, &d_out, &mut grads, None);
+                }
+            }
+        }
+        adam.step_field(&mut field, &grads);
+        report.steps = step + 1;
+    }
+    report.timings.push(("Ψ_c optimisation", t.elapsed()));
+
+    // Bake.
+    let t = Instant::now();
+    let mut albedo = LinearImage::new(input.size, input.size, Vec3::ZERO);
+    let mut filled = vec![false; (input.size * input.size) as usize];
+    let mut x = Vec::with_capacity(texels.len() * 3);
+    for &(_, tri, b) in &texels {
+        domain.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum(), &mut x);
+    }
+    let out = field.forward(&x);
+    for (k, &(texel, _, _)) in texels.iter().enumerate() {
+        let c = match targets[k] {
+            Some(seen) if profile.keep_seen_texels => seen,
+            _ => Vec3::from_slice(&out[3 * k..3 * k + 3]),
+        };
+        albedo.pixels[texel as usize] = c;
+        filled[texel as usize] = true;
+    }
+    super::dilate_into_gutters(&mut albedo, &mut filled, 2 * GUTTER);
+    report.timings.push(("bake", t.elapsed()));
+    Ok(TexturedSurface { atlas, albedo, report })
+}
+
+fn is_head(body: &BodyModel, bone: usize) -> bool {
+    let name = body.bones[bone].name.trim_start_matches("mixamorig:");
+    name == "Head" || name.starts_with("HeadTop") || name.contains("Eye")
+}
+
+/// What the rig gives each vertex of the clothed surface: its A-pose position, skin and the body vertex it took
+/// them from (read back from the rigged avatar mesh, whose vertices repeat surface vertices along UV seams).
+pub struct SurfaceRig {
+    pub bind: Vec<Vec3>,
+    pub joints: Vec<[u8; 4]>,
+    pub weights: Vec<[f32; 4]>,
+    pub source: Vec<u32>,
+}
+
+impl SurfaceRig {
+    pub fn of(mesh: &crate::mesh::SkinnedMesh, surface_vertex: &[u32], surface_vertices: usize) -> Result<SurfaceRig> {
+        let mut rig = SurfaceRig {
+            bind: vec![Vec3::NAN; surface_vertices],
+            joints: vec![[0; 4]; surface_vertices],
+            weights: vec![[0.0; 4]; surface_vertices],
+            source: vec![0; surface_vertices],
+        };
+        for (i, &v) in surface_vertex.iter().enumerate() {
+            let v = v as usize;
+            if v >= surface_vertices {
+                return Err(Error::Invalid("texture stage: a mesh vertex maps past the surface".into()));
+            }
+            rig.bind[v] = mesh.positions[i];
+            rig.joints[v] = mesh.joints[i];
+            rig.weights[v] = mesh.weights[i];
+            rig.source[v] = mesh.source_vertex[i];
+        }
+        if rig.bind.iter().any(|p| !p.is_finite()) {
+            return Err(Error::Invalid("texture stage: a surface vertex has no rigged copy".into()));
+        }
+        Ok(rig)
+    }
+
+    /// The bone that moves each vertex most.
+    pub fn dominant_part(&self) -> Vec<usize> {
+        self.joints
+            .iter()
+            .zip(&self.weights)
+            .map(|(j, w)| j[(0..4).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap_or(0)] as usize)
+            .collect()
+    }
+
+    /// The avatar mesh with the atlas's UVs: one mesh vertex per (surface vertex, chart), so a vertex on a chart
+    /// border appears once per chart that meets there. Returns the mesh and, per mesh vertex, its surface vertex.
+    pub fn mesh_with_atlas(&self, triangles: &[[u32; 3]], atlas: &Atlas) -> (crate::mesh::SkinnedMesh, Vec<u32>) {
+        let mut index: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+        let mut surface_vertex = Vec::new();
+        let mut uvs = Vec::new();
+        let out_triangles: Vec<[u32; 3]> = triangles
+            .iter()
+            .enumerate()
+            .map(|(t, tri)| {
+                let chart = atlas.chart_of_triangle[t];
+                std::array::from_fn(|k| {
+                    *index.entry((tri[k], chart)).or_insert_with(|| {
+                        surface_vertex.push(tri[k]);
+                        uvs.push(atlas.corner_uv[t][k]);
+                        surface_vertex.len() as u32 - 1
+                    })
+                })
+            })
+            .collect();
+        let positions: Vec<Vec3> = surface_vertex.iter().map(|&v| self.bind[v as usize]).collect();
+        let normals = crate::mesh::vertex_normals_welded(&positions, &out_triangles);
+        let mesh = crate::mesh::SkinnedMesh {
+            normals,
+            uvs,
+            triangles: out_triangles,
+            joints: surface_vertex.iter().map(|&v| self.joints[v as usize]).collect(),
+            weights: surface_vertex.iter().map(|&v| self.weights[v as usize]).collect(),
+            source_vertex: surface_vertex.iter().map(|&v| self.source[v as usize]).collect(),
+            positions,
+        };
+        (mesh, surface_vertex)
+    }
+}
