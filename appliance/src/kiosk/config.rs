@@ -10,14 +10,33 @@ use toml::{Table, Value};
 pub const DEFAULTS: &str = r#"# Lifelike kiosk configuration. Every key is optional; these are the defaults.
 
 [camera]
-# Where frames come from: "sim" (the simulated booth). V4L2 and DepthAI plug in here when they land.
+# Where frames come from: "sim" (the simulated booth, in process), "v4l2" (a USB webcam) or "depthai" (an OAK
+# camera, colour + depth, through the DepthAI sidecar process).
 source = "sim"
 # The simulated camera: "webcam" (1280x720) or "oak" (1920x1080 with depth).
 model = "webcam"
-# Frame size [width, height]; [0, 0] means the camera's own (the "small" profile picks quarter-size frames).
+# Frame size [width, height]; [0, 0] means the camera's own (the "small" profile picks quarter-size frames; V4L2:
+# the largest size offered; DepthAI: 1920x1080).
 resolution = [0, 0]
 # Seed of the first simulated guest; each visit takes the next one.
 seed = 1
+# V4L2: the device node (a stable /dev/v4l/by-id/... name survives replugging into another port).
+device = "/dev/video0"
+# V4L2: "auto" (MJPEG where the camera offers the size in it, else YUYV), "mjpeg" or "yuyv".
+format = "auto"
+# V4L2: the lens's horizontal field of view in degrees (a webcam reports no calibration).
+hfov = 60.0
+# Where the camera stands (V4L2 and DepthAI): metres above the floor and in front of the guest's spot, looking
+# straight ahead.
+height = 1.0
+distance = 3.0
+# DepthAI: the Python with depthai==3.12.0 ("": $LIFELIKE_DEPTHAI_PYTHON, else /usr/lib/lifelike/venv/bin/python)
+# and the sidecar script ("": the shipped one).
+sidecar_python = ""
+sidecar_script = ""
+# DepthAI: the sidecar sends the simulator's OAK frames (seed above) instead of a device's, through the same
+# socket and framing (demos and tests on machines without an OAK).
+simulate = false
 
 [reconstruction]
 # "booth" (the camera's full resolution, 1024^2 texture) or "small" (quarter-size frames, 256^2 texture).
@@ -77,6 +96,29 @@ group = ""
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CameraSource {
     Sim,
+    V4l2,
+    DepthAi,
+}
+
+/// `camera.format`: which V4L2 pixel format to ask for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraFormat {
+    Auto,
+    Mjpeg,
+    Yuyv,
+}
+
+/// The real cameras' settings (`[camera]` beyond the simulator's keys).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RealCamera {
+    pub device: PathBuf,
+    pub format: CameraFormat,
+    pub hfov_degrees: f32,
+    pub height: f32,
+    pub distance: f32,
+    pub sidecar_python: Option<PathBuf>,
+    pub sidecar_script: Option<PathBuf>,
+    pub simulate: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -125,6 +167,7 @@ pub enum ControllerKind {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
     pub camera: CameraSource,
+    pub real_camera: RealCamera,
     pub oak: bool,
     pub resolution: Option<(u32, u32)>,
     pub seed: u64,
@@ -274,10 +317,45 @@ impl Config {
         let r = Reader { source, file, table, defaults };
         let camera = match r.string("camera", "source")?.as_str() {
             "sim" => CameraSource::Sim,
-            "v4l2" | "depthai" => {
-                return Err(r.err("camera", "source", "this camera backend is not built yet; use \"sim\""));
+            "v4l2" => CameraSource::V4l2,
+            "depthai" => CameraSource::DepthAi,
+            other => {
+                return Err(r.err(
+                    "camera",
+                    "source",
+                    &format!("\"{other}\": expected \"sim\", \"v4l2\" or \"depthai\""),
+                ));
             }
-            other => return Err(r.err("camera", "source", &format!("\"{other}\": expected \"sim\""))),
+        };
+        let format = match r.string("camera", "format")?.as_str() {
+            "auto" => CameraFormat::Auto,
+            "mjpeg" => CameraFormat::Mjpeg,
+            "yuyv" => CameraFormat::Yuyv,
+            other => {
+                return Err(r.err(
+                    "camera",
+                    "format",
+                    &format!("\"{other}\": expected \"auto\", \"mjpeg\" or \"yuyv\""),
+                ));
+            }
+        };
+        let metres = |key: &str, min: f64, max: f64| -> Result<f32, String> {
+            match r.value("camera", key).0 {
+                Value::Float(f) if (min..=max).contains(&f) => Ok(f as f32),
+                Value::Integer(i) if (min..=max).contains(&(i as f64)) => Ok(i as f32),
+                Value::Float(_) | Value::Integer(_) => Err(r.err("camera", key, &format!("expected {min}..={max}"))),
+                other => Err(r.err("camera", key, &format!("expected a number, found {}", other.type_str()))),
+            }
+        };
+        let real_camera = RealCamera {
+            device: r.path("camera", "device", false)?.expect("not empty"),
+            format,
+            hfov_degrees: metres("hfov", 20.0, 170.0)?,
+            height: metres("height", 0.2, 3.0)?,
+            distance: metres("distance", 0.5, 10.0)?,
+            sidecar_python: r.path("camera", "sidecar_python", true)?,
+            sidecar_script: r.path("camera", "sidecar_script", true)?,
+            simulate: r.boolean("camera", "simulate")?,
         };
         let oak = match r.string("camera", "model")?.as_str() {
             "webcam" => false,
@@ -366,6 +444,7 @@ impl Config {
         let group = r.string("api", "group")?;
         Ok(Config {
             camera,
+            real_camera,
             oak,
             resolution: resolution.or(default_resolution),
             seed,
@@ -444,6 +523,27 @@ mod tests {
         assert!(e.starts_with("k.toml: "), "{e}");
         let e = Config::parse("[cameras]\nx = 1\n", Path::new("k.toml")).unwrap_err();
         assert!(e.contains("k.toml:1: unknown section `[cameras]`"), "{e}");
+    }
+
+    #[test]
+    fn real_cameras_are_configured_and_checked() {
+        let c = Config::default();
+        assert_eq!((c.camera, c.real_camera.device.clone()), (CameraSource::Sim, PathBuf::from("/dev/video0")));
+        let text = "[camera]\nsource = \"v4l2\"\ndevice = \"/dev/v4l/by-id/usb-cam\"\nformat = \"yuyv\"\nhfov = 78\n";
+        let c = Config::parse(text, Path::new("/etc/k.toml")).unwrap();
+        assert_eq!(
+            (c.camera, c.real_camera.format, c.real_camera.hfov_degrees),
+            (CameraSource::V4l2, CameraFormat::Yuyv, 78.0)
+        );
+        assert_eq!(c.real_camera.device, PathBuf::from("/dev/v4l/by-id/usb-cam"));
+        let c = Config::parse("[camera]\nsource = \"depthai\"\nsimulate = true\n", Path::new("k.toml")).unwrap();
+        assert!(c.camera == CameraSource::DepthAi && c.real_camera.simulate && c.real_camera.sidecar_python.is_none());
+        let e = Config::parse("[camera]\nsource = \"gige\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:2: `camera.source`: \"gige\""), "{e}");
+        let e = Config::parse("[camera]\nformat = \"h264\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:2: `camera.format`"), "{e}");
+        let e = Config::parse("[camera]\n\nheight = 12.0\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:3: `camera.height`: expected 0.2..=3"), "{e}");
     }
 
     #[test]

@@ -761,8 +761,13 @@ fn worker(
                     if faults.flag("camera-off") {
                         return Err("the camera stopped delivering frames".into());
                     }
-                    let plate = booth.source().clean_plate().map_err(|e| format!("clean plate: {e}"))?;
-                    let photo = booth.source().grab().map_err(|e| format!("photo: {e}"))?;
+                    // Plate and photo with the same exposure and white balance; the automatics back afterwards.
+                    booth.hold_exposure(true)?;
+                    let plate = booth.source().clean_plate().map_err(|e| format!("clean plate: {e}"));
+                    let photo = booth.source().grab().map_err(|e| format!("photo: {e}"));
+                    let released = booth.hold_exposure(false);
+                    let (plate, photo) = (plate?, photo?);
+                    released?;
                     let mut rows = Vec::new();
                     for (name, frame) in [("plate.png", &plate), ("photo.png", &photo)] {
                         let bytes = png(frame)?;

@@ -5,8 +5,10 @@
 //! back to the body prior with the reason).
 
 use super::api::{Distance, PoseGuide};
-use super::config::{CameraSource, Config};
-use glam::Affine3A;
+use super::config::{CameraFormat, CameraSource, Config};
+use crate::camera::depthai::{DepthAiSource, SidecarConfig};
+use crate::camera::v4l2::{PixelFormat, Preference, V4l2Source};
+use glam::{Affine3A, Vec3};
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
 use lifelike_core::frame::{Frame, FrameSource};
@@ -23,6 +25,10 @@ pub trait Booth {
     fn calibration(&self) -> Affine3A;
     /// A new visit begins (the simulator brings its next guest; a real camera does nothing).
     fn next_guest(&mut self, _visit: u64) {}
+    /// The capture begins (`true`: exposure and white balance held so plate and photo match) or ends (`false`).
+    fn hold_exposure(&mut self, _held: bool) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// The clean plate and the photo of one capture.
@@ -76,6 +82,99 @@ impl Booth for SimBooth {
     }
 }
 
+/// A real camera: V4L2 or the DepthAI sidecar, placed where `camera.height` and `camera.distance` say.
+pub struct CameraBooth {
+    camera: RealSource,
+    calibration: Affine3A,
+}
+
+enum RealSource {
+    V4l2(V4l2Source),
+    DepthAi(DepthAiSource),
+}
+
+impl CameraBooth {
+    /// The configured real camera; it is opened (the sidecar started) here, and a missing device is the daemon's
+    /// camera-lost state at the first grab, not a failed start.
+    pub fn from_config(config: &Config) -> Result<CameraBooth, String> {
+        let rc = &config.real_camera;
+        // Level, facing the guest's spot (the world-to-camera transform does not depend on the lens).
+        let (eye, target) = (Vec3::new(0.0, rc.height, rc.distance), Vec3::new(0.0, rc.height, 0.0));
+        let calibration = lifelike_core::camera::Camera::look_at(eye, target, Vec3::Y, 2, 2, 60.0).world_to_camera;
+        let camera = match config.camera {
+            CameraSource::V4l2 => {
+                let preference = match rc.format {
+                    CameraFormat::Auto => Preference::Auto,
+                    CameraFormat::Mjpeg => Preference::Only(PixelFormat::Mjpeg),
+                    CameraFormat::Yuyv => Preference::Only(PixelFormat::Yuyv),
+                };
+                let mut source = V4l2Source::device(&rc.device, config.resolution, preference, rc.hfov_degrees);
+                // The booth is empty while the daemon starts: that frame is the clean plate.
+                if let Err(e) = source.take_plate() {
+                    eprintln!("lifelike kiosk: no clean plate yet: {e}");
+                }
+                RealSource::V4l2(source)
+            }
+            CameraSource::DepthAi => {
+                let python = rc
+                    .sidecar_python
+                    .clone()
+                    .or_else(|| std::env::var_os("LIFELIKE_DEPTHAI_PYTHON").map(Into::into))
+                    .unwrap_or_else(|| "/usr/lib/lifelike/venv/bin/python".into());
+                let script = rc.sidecar_script.clone().unwrap_or_else(crate::camera::depthai::default_script);
+                let (w, h) = config.resolution.unwrap_or((1920, 1080));
+                let size = [w.to_string(), h.to_string()];
+                let mut args: Vec<String> = vec!["--width".into(), size[0].clone(), "--height".into(), size[1].clone()];
+                if rc.simulate {
+                    let dir = config.spool.with_file_name("depthai-simulation");
+                    args.extend(["--simulate".into(), dir.to_string_lossy().into_owned()]);
+                    let calibration = write_simulated_oak(config, &dir)?;
+                    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+                    let source = DepthAiSource::start(SidecarConfig::new(&python, &script, &args));
+                    return Ok(CameraBooth { camera: RealSource::DepthAi(source), calibration });
+                }
+                let args: Vec<&str> = args.iter().map(String::as_str).collect();
+                RealSource::DepthAi(DepthAiSource::start(SidecarConfig::new(&python, &script, &args)))
+            }
+            CameraSource::Sim => return Err("the simulated booth is not a real camera".into()),
+        };
+        Ok(CameraBooth { camera, calibration })
+    }
+}
+
+/// The simulator's OAK frames of the configured seed (empty booth, then the guest) for the sidecar's `--simulate`
+/// mode; returns the simulated camera's calibration.
+fn write_simulated_oak(config: &Config, dir: &std::path::Path) -> Result<Affine3A, String> {
+    let body = BodyModel::load_default().map_err(|e| format!("cannot load the body model: {e}"))?;
+    let mut c = BoothConfig::new(config.seed, CameraModel::OakD1080p);
+    c.resolution = config.resolution;
+    c.texture_size = config.texture_size.min(512);
+    let mut booth = SimulatedBooth::new(&body, c);
+    let plate = booth.clean_plate().map_err(|e| e.to_string())?;
+    let photo = booth.grab().map_err(|e| e.to_string())?;
+    crate::camera::depthai::write_simulation(dir, &[("plate", &plate, true), ("guest", &photo, false)])?;
+    Ok(booth.camera().world_to_camera)
+}
+
+impl Booth for CameraBooth {
+    fn source(&mut self) -> &mut dyn FrameSource {
+        match &mut self.camera {
+            RealSource::V4l2(s) => s,
+            RealSource::DepthAi(s) => s,
+        }
+    }
+    fn calibration(&self) -> Affine3A {
+        self.calibration
+    }
+    fn hold_exposure(&mut self, held: bool) -> Result<(), String> {
+        match &mut self.camera {
+            RealSource::V4l2(s) => s.lock_exposure(held),
+            // The OAK keeps its automatics: its sidecar takes no commands yet.
+            RealSource::DepthAi(_) => Ok(()),
+        }
+    }
+}
+
 pub struct BoothPipeline {
     pub body: Rc<BodyModel>,
     pub models: PersonModels,
@@ -90,6 +189,7 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
     let models = PersonModels::load_default().map_err(|e| format!("cannot load the person models: {e}"))?;
     let booth: Box<dyn Booth> = match config.camera {
         CameraSource::Sim => Box::new(SimBooth::new(body.clone(), config)),
+        CameraSource::V4l2 | CameraSource::DepthAi => Box::new(CameraBooth::from_config(config)?),
     };
     let pipeline =
         BoothPipeline { body, models, texture_size: config.texture_size, geometry: config.geometry().profile() };
