@@ -132,8 +132,10 @@ pub fn build_atlas(positions: &[Vec3], triangles: &[[u32; 3]], size: u32) -> Atl
         }
         (chart, chart_axis) = flood_charts(positions, triangles, &axis, &neighbours);
     }
-    let charts = chart_axis.len() as u32;
 
+    // Charts that fill little of their box (an A-pose front: arms out to the sides) are cut across their longer
+    // side at the median, so the shelf packing wastes less of the texture.
+    let (chart, charts) = split_loose_charts(positions, triangles, chart, &mut chart_axis);
     // Chart extents in metres.
     let n = charts as usize;
     let mut lo = vec![Vec2::splat(f32::INFINITY); n];
@@ -238,6 +240,62 @@ fn flood_charts(
     (chart, chart_axis)
 }
 
+fn split_loose_charts(
+    positions: &[Vec3],
+    triangles: &[[u32; 3]],
+    mut chart: Vec<u32>,
+    chart_axis: &mut Vec<usize>,
+) -> (Vec<u32>, u32) {
+    for _ in 0..4 {
+        let n = chart_axis.len();
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for (t, &c) in chart.iter().enumerate() {
+            members[c as usize].push(t);
+        }
+        let mut split_any = false;
+        for c in 0..n {
+            if members[c].len() < 200 {
+                continue;
+            }
+            let a = chart_axis[c];
+            let (mut lo, mut hi, mut area) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY), 0.0f32);
+            let centroids: Vec<Vec2> = members[c]
+                .iter()
+                .map(|&t| {
+                    let p = triangles[t].map(|v| project(a, positions[v as usize]));
+                    for q in p {
+                        lo = lo.min(q);
+                        hi = hi.max(q);
+                    }
+                    area += 0.5 * (p[1] - p[0]).perp_dot(p[2] - p[0]).abs();
+                    (p[0] + p[1] + p[2]) / 3.0
+                })
+                .collect();
+            let extent = hi - lo;
+            if area >= 0.5 * extent.x * extent.y {
+                continue;
+            }
+            let along = |q: Vec2| if extent.x >= extent.y { q.x } else { q.y };
+            let mut keys: Vec<f32> = centroids.iter().map(|&q| along(q)).collect();
+            keys.sort_by(f32::total_cmp);
+            let median = keys[keys.len() / 2];
+            let new = chart_axis.len() as u32;
+            chart_axis.push(a);
+            for (&t, &q) in members[c].iter().zip(&centroids) {
+                if along(q) > median {
+                    chart[t] = new;
+                }
+            }
+            split_any = true;
+        }
+        if !split_any {
+            break;
+        }
+    }
+    let charts = chart_axis.len() as u32;
+    (chart, charts)
+}
+
 /// Shelf packing of the charts' boxes at `scale` texels per metre: tallest first, left to right, a new shelf when
 /// a row is full. Returns each chart's texel origin (inside its gutter), or None when they do not fit.
 fn pack(extent: &[Vec2], scale: f32, size: u32) -> Option<Vec<Vec2>> {
@@ -269,6 +327,18 @@ fn pack(extent: &[Vec2], scale: f32, size: u32) -> Option<Vec<Vec2>> {
 }
 
 impl Atlas {
+    /// The texture of a colour given per surface point (triangle, barycentrics), gutters dilated.
+    pub fn bake(&self, colours: &[(u32, Vec3)]) -> crate::image::LinearImage {
+        let mut image = crate::image::LinearImage::new(self.size, self.size, Vec3::ZERO);
+        let mut filled = vec![false; (self.size * self.size) as usize];
+        for &(texel, c) in colours {
+            image.pixels[texel as usize] = c;
+            filled[texel as usize] = true;
+        }
+        fill_from_nearest(&mut image, &filled);
+        image
+    }
+
     /// Every texel whose centre lies in a triangle's UV footprint: (texel index, triangle, barycentrics).
     pub fn texels(&self) -> Vec<(u32, u32, [f32; 3])> {
         let s = self.size as f32;
@@ -295,5 +365,24 @@ impl Atlas {
                 (area3 > 1e-10).then(|| area3 / area2.max(1e-20))
             })
             .fold(1.0, f32::max)
+    }
+}
+
+/// Every empty texel takes the colour of the nearest filled one (breadth-first from all filled texels at once),
+/// so bilinear lookups and mip levels at any chart border read only that chart's colours.
+pub fn fill_from_nearest(image: &mut crate::image::LinearImage, filled: &[bool]) {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let mut done = filled.to_vec();
+    let mut queue: std::collections::VecDeque<usize> = (0..w * h).filter(|&i| done[i]).collect();
+    while let Some(i) = queue.pop_front() {
+        let (x, y) = (i % w, i / w);
+        let c = image.pixels[i];
+        for (nx, ny) in [(x.wrapping_sub(1), y), (x + 1, y), (x, y.wrapping_sub(1)), (x, y + 1)] {
+            if nx < w && ny < h && !done[ny * w + nx] {
+                done[ny * w + nx] = true;
+                image.pixels[ny * w + nx] = c;
+                queue.push_back(ny * w + nx);
+            }
+        }
     }
 }

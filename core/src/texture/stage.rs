@@ -8,7 +8,7 @@
 //! them where there is one (so stripes and checks carry round), the part's seen mean otherwise, hair on the back
 //! of the head — never one colour smeared over the body.
 
-use super::atlas::{Atlas, GUTTER, build_atlas};
+use super::atlas::{Atlas, build_atlas};
 use super::losses::{l_cd, l_recon};
 use crate::body::BodyModel;
 use crate::camera::Camera;
@@ -563,22 +563,20 @@ pub fn reconstruct_texture(
 
     // Bake.
     let t = Instant::now();
-    let mut albedo = LinearImage::new(input.size, input.size, Vec3::ZERO);
-    let mut filled = vec![false; (input.size * input.size) as usize];
     let mut x = Vec::with_capacity(texels.len() * 3);
     for &(_, tri, b) in &texels {
         domain.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum(), &mut x);
     }
     let out = field.forward(&x);
-    for (k, &(texel, _, _)) in texels.iter().enumerate() {
-        let c = match targets[k] {
-            Some(seen) if profile.keep_seen_texels => seen,
-            _ => Vec3::from_slice(&out[3 * k..3 * k + 3]),
-        };
-        albedo.pixels[texel as usize] = c;
-        filled[texel as usize] = true;
-    }
-    super::dilate_into_gutters(&mut albedo, &mut filled, 2 * GUTTER);
+    let colours: Vec<(u32, Vec3)> = texels
+        .iter()
+        .enumerate()
+        .map(|(k, &(texel, _, _))| match targets[k] {
+            Some(seen) if profile.keep_seen_texels => (texel, seen),
+            _ => (texel, Vec3::from_slice(&out[3 * k..3 * k + 3])),
+        })
+        .collect();
+    let albedo = atlas.bake(&colours);
     report.timings.push(("bake", t.elapsed()));
     Ok(TexturedSurface { atlas, albedo, report })
 }

@@ -1,0 +1,114 @@
+//! TeCH's texture stage on a simulated guest whose true albedo is known: de-lighting with the booth's light
+//! brings the baked colours close to the true albedo where the photo sees the guest, and much closer than the
+//! photo's lit colours; the unseen back takes the garments' colours, not a smear of one.
+
+use glam::Vec3;
+use lifelike_core::body::BodyModel;
+use lifelike_core::frame::FrameSource;
+use lifelike_core::guidance::NoGuidance;
+use lifelike_core::image::LinearImage;
+use lifelike_core::matte::PersonMask;
+use lifelike_core::render::raster::NO_TRIANGLE;
+use lifelike_core::texture::stage::occlusion_mask;
+use lifelike_core::texture::{TextureInput, TextureProfile, reconstruct_texture};
+use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
+
+#[test]
+fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
+    let body = BodyModel::load_default().unwrap();
+    let mut config = BoothConfig::new(7, CameraModel::Webcam720p);
+    config.resolution = Some((640, 360));
+    config.texture_size = 256;
+    config.wardrobe = Some(Wardrobe::Skirt);
+    let mut booth = SimulatedBooth::new(&body, config);
+    let frame = booth.grab().unwrap();
+    let truth = booth.ground_truth();
+    let camera = *truth.camera;
+    let mesh = truth.mesh;
+    let photo = LinearImage::from_srgb8(&frame.rgb);
+    let mask = PersonMask { width: camera.width, height: camera.height, inside: truth.mask.to_vec() };
+    let part: Vec<usize> = mesh
+        .joints
+        .iter()
+        .zip(&mesh.weights)
+        .map(|(j, w)| j[(0..4).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap()] as usize)
+        .collect();
+    // The true surface stands in for the geometry stage's (its posed and A-pose spaces are the same here).
+    let run = |light| {
+        let input = TextureInput {
+            body: &body,
+            posed: &mesh.positions,
+            bind: &mesh.positions,
+            triangles: &mesh.triangles,
+            part: &part,
+            camera,
+            photo: &photo,
+            mask: &mask,
+            light,
+            size: 512,
+        };
+        reconstruct_texture(&input, &TextureProfile::ci(), &mut NoGuidance, 1).unwrap()
+    };
+    let lit = run(None);
+    let delit = run(Some(booth.light()));
+    assert!(delit.report.seen_fraction > 0.2 && delit.report.seen_fraction < 0.7, "{:?}", delit.report);
+
+    // Compare where L_recon pulls: the baked colour at each trusted pixel's surface point against the truth there.
+    let raster = lifelike_core::render::rasterize(&camera, &mesh.positions, &mesh.triangles);
+    let m_occ = occlusion_mask(&camera, &mesh.positions, &mesh.triangles, &mask);
+    let error = |textured: &lifelike_core::texture::TexturedSurface| {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for i in 0..raster.triangle.len() {
+            let t = raster.triangle[i];
+            if t == NO_TRIANGLE || !m_occ[i] {
+                continue;
+            }
+            let b = raster.barycentric[i];
+            let tri = mesh.triangles[t as usize];
+            let true_uv: glam::Vec2 = (0..3).map(|k| b[k] * mesh.uvs[tri[k] as usize]).sum();
+            let our_uv: glam::Vec2 = (0..3).map(|k| b[k] * textured.atlas.corner_uv[t as usize][k]).sum();
+            let d: Vec3 = textured.albedo.sample(our_uv) - truth.albedo.sample(true_uv);
+            sum += d.abs().element_sum() as f64 / 3.0;
+            n += 1;
+        }
+        (sum / n as f64) as f32
+    };
+    let (e_lit, e_delit) = (error(&lit), error(&delit));
+    println!(
+        "mean absolute albedo error over {} trusted pixels: photo as it is {e_lit:.4}, de-lit {e_delit:.4}",
+        delit.report.recon_pixels
+    );
+    assert!(e_delit < 0.6 * e_lit, "de-lighting does not help: {e_delit} vs {e_lit}");
+    assert!(e_delit < 0.035, "de-lit albedo error {e_delit}");
+
+    // The back: rendered from behind, the skirt and the top keep distinct colours (no one-colour smear), close
+    // to the truth's mean on each.
+    let behind = lifelike_core::camera::Camera::look_at(
+        Vec3::new(0.0, 0.9, -3.0),
+        Vec3::new(0.0, 0.9, 0.0),
+        Vec3::Y,
+        256,
+        256,
+        40.0,
+    );
+    let raster = lifelike_core::render::rasterize(&behind, &mesh.positions, &mesh.triangles);
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    for i in 0..raster.triangle.len() {
+        let t = raster.triangle[i];
+        if t == NO_TRIANGLE {
+            continue;
+        }
+        let b = raster.barycentric[i];
+        let tri = mesh.triangles[t as usize];
+        let true_uv: glam::Vec2 = (0..3).map(|k| b[k] * mesh.uvs[tri[k] as usize]).sum();
+        let our_uv: glam::Vec2 = (0..3).map(|k| b[k] * delit.atlas.corner_uv[t as usize][k]).sum();
+        ours.push(delit.albedo.sample(our_uv));
+        theirs.push(truth.albedo.sample(true_uv));
+    }
+    let mae =
+        ours.iter().zip(&theirs).map(|(a, b)| (*a - *b).abs().element_sum() / 3.0).sum::<f32>() / ours.len() as f32;
+    let mean_truth = theirs.iter().sum::<Vec3>() / theirs.len() as f32;
+    let smear = theirs.iter().map(|t| (*t - mean_truth).abs().element_sum() / 3.0).sum::<f32>() / theirs.len() as f32;
+    println!("back view: mean absolute error {mae:.4}; painting it all the truth's mean colour would give {smear:.4}");
+    assert!(mae < 0.8 * smear, "the back is no better than one colour smeared over it: {mae} vs {smear}");
+}
