@@ -362,7 +362,7 @@ fn framing_round_trips_and_refuses_every_corruption() {
     }
     // A torn stream, a foreign stream and a newer sidecar.
     let torn = &bytes[start..bytes.len() - 5];
-    assert!(matches!(framing::read_message(&mut &torn[..]), Err(ReadError::Garbage(m)) if m.contains("ended inside")));
+    assert!(matches!(framing::read_message(&mut &torn[..]), Err(ReadError::Torn(m)) if m.ends_with("bytes")));
     let e = framing::read_message(
         &mut &b"GET / HTTP/1.1\r\n\r\n...................................................................."[..],
     );

@@ -11,6 +11,8 @@ type Result<T> = std::result::Result<T, String>;
 pub struct Inputs {
     /// The built `lifelike` binary.
     pub lifelike: PathBuf,
+    /// The built `lifelike-camera` tool (list, record and replay cameras), when built.
+    pub camera_tool: Option<PathBuf>,
     /// The built UI binary, when there is one.
     pub ui: Option<PathBuf>,
     /// `libonnxruntime.so.*` (from `cargo xtask setup`).
@@ -71,10 +73,12 @@ pub fn lay_out(workspace: &Path, root: &Path, inputs: &Inputs) -> Result<Vec<Pat
     let bin = root.join("usr/bin/lifelike");
     copy(&inputs.lifelike, &bin, 0o755)?;
     installed.push(bin);
-    if let Some(ui) = &inputs.ui {
-        let dst = root.join("usr/bin/lifelike-ui");
-        copy(ui, &dst, 0o755)?;
-        installed.push(dst);
+    for (binary, name) in [(&inputs.camera_tool, "lifelike-camera"), (&inputs.ui, "lifelike-ui")] {
+        if let Some(b) = binary {
+            let dst = root.join("usr/bin").join(name);
+            copy(b, &dst, 0o755)?;
+            installed.push(dst);
+        }
     }
     if let Some(ort) = &inputs.onnxruntime {
         // The unit's ORT_DYLIB_PATH names it without the version.
@@ -123,6 +127,7 @@ mod tests {
     fn booth_root(dir: &Path) -> Vec<PathBuf> {
         let inputs = Inputs {
             lifelike: std::env::current_exe().expect("the test binary"),
+            camera_tool: None,
             ui: None,
             onnxruntime: None,
             config: "# test\n".into(),
@@ -174,6 +179,7 @@ mod tests {
         fs::write(dir.join("etc/lifelike/kiosk.toml"), "# changed by the operator\n").unwrap();
         let again = Inputs {
             lifelike: std::env::current_exe().unwrap(),
+            camera_tool: None,
             ui: None,
             onnxruntime: None,
             config: "# new defaults\n".into(),

@@ -183,6 +183,7 @@ fn install(root: &Path, args: &[String]) -> Result<()> {
     }
     let inputs = install::Inputs {
         lifelike,
+        camera_tool: Some(bin.join("lifelike-camera")).filter(|p| p.is_file()),
         ui,
         onnxruntime: Some(tools.ort_dylib.clone()),
         config: String::from_utf8_lossy(&output.stdout).into_owned(),

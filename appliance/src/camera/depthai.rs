@@ -209,6 +209,7 @@ fn supervise(config: &SidecarConfig, shared: &(Mutex<Shared>, Condvar)) {
             return;
         }
         let started = Instant::now();
+        let mut streamed = false;
         let failure = match spawn(config) {
             Err(e) => e,
             Ok((mut child, stream)) => {
@@ -218,10 +219,14 @@ fn supervise(config: &SidecarConfig, shared: &(Mutex<Shared>, Condvar)) {
                     s.stats.pid = Some(child.id());
                     s.stats.hello = None;
                 }
-                let failure = stream_frames(config, stream, shared);
+                let (failure, delivered) = stream_frames(config, stream, shared);
+                streamed = delivered;
                 // A sidecar that closed its end or reported an error is exiting: give it a moment so its own exit
                 // status is what the log shows; a hung or garbling one is killed at once.
-                if failure.ends_with("exited") || failure.starts_with("reported") {
+                if failure.ends_with("exited")
+                    || failure.starts_with("reported")
+                    || failure.contains("inside a message")
+                {
                     for _ in 0..25 {
                         if child.try_wait().ok().flatten().is_some() {
                             break;
@@ -244,8 +249,10 @@ fn supervise(config: &SidecarConfig, shared: &(Mutex<Shared>, Condvar)) {
         }
         cv.notify_all();
         eprintln!("lifelike camera: DepthAI sidecar: {failure}; starting it again");
-        // A sidecar that ran a while is restarted at once; one that keeps failing fast backs off to 5 s.
-        quick_failures = if started.elapsed() > Duration::from_secs(10) { 0 } else { quick_failures + 1 };
+        // A sidecar that streamed for a while is restarted at once (a camera glitch must cost the guest little); one
+        // that keeps failing early (no device, a broken install, a crash loop) backs off up to 5 s between tries.
+        let healthy = streamed && started.elapsed() >= Duration::from_secs(2);
+        quick_failures = if healthy { 0 } else { quick_failures + 1 };
         let backoff =
             if quick_failures <= 1 { Duration::ZERO } else { Duration::from_millis(125 << quick_failures.min(6)) };
         let backoff = backoff.min(Duration::from_secs(5));
@@ -257,8 +264,8 @@ fn supervise(config: &SidecarConfig, shared: &(Mutex<Shared>, Condvar)) {
     }
 }
 
-/// Reads messages until the sidecar fails; returns why.
-fn stream_frames(config: &SidecarConfig, stream: UnixStream, shared: &(Mutex<Shared>, Condvar)) -> String {
+/// Reads messages until the sidecar fails; returns why, and whether it delivered any frame.
+fn stream_frames(config: &SidecarConfig, stream: UnixStream, shared: &(Mutex<Shared>, Condvar)) -> (String, bool) {
     let (lock, cv) = shared;
     let _ = stream.set_read_timeout(Some(config.start_timeout));
     let mut reader = BufReader::with_capacity(1 << 20, &stream);
@@ -266,7 +273,7 @@ fn stream_frames(config: &SidecarConfig, stream: UnixStream, shared: &(Mutex<Sha
     loop {
         match framing::read_message(&mut reader) {
             Ok(Message::Hello(text)) => lock.lock().expect("not poisoned").stats.hello = Some(text),
-            Ok(Message::Error(text)) => return format!("reported: {text}"),
+            Ok(Message::Error(text)) => return (format!("reported: {text}"), streaming),
             Ok(Message::Frame { frame, empty_booth, .. }) => {
                 if !streaming {
                     streaming = true;
@@ -290,13 +297,14 @@ fn stream_frames(config: &SidecarConfig, stream: UnixStream, shared: &(Mutex<Sha
             }
             Err(ReadError::TimedOut) => {
                 let waited = if streaming { config.frame_timeout } else { config.start_timeout };
-                return format!("hung: no message for {:.1} s", waited.as_secs_f64());
+                return (format!("hung: no message for {:.1} s", waited.as_secs_f64()), streaming);
             }
-            Err(ReadError::Closed) => return "exited".into(),
-            Err(e) => return e.to_string(),
+            Err(ReadError::Closed) => return ("exited".into(), streaming),
+            Err(ReadError::Torn(m)) => return (format!("exited inside a message ({m})"), streaming),
+            Err(e) => return (e.to_string(), streaming),
         }
         if lock.lock().expect("not poisoned").stop {
-            return "stopped".into();
+            return ("stopped".into(), streaming);
         }
     }
 }

@@ -47,6 +47,8 @@ pub enum Message {
 #[derive(Debug)]
 pub enum ReadError {
     Closed,
+    /// The stream ended inside a message (the sidecar died while writing it).
+    Torn(String),
     /// No byte arrived within the socket's read timeout.
     TimedOut,
     Io(io::Error),
@@ -58,6 +60,7 @@ impl std::fmt::Display for ReadError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             ReadError::Closed => write!(f, "the sidecar closed its socket"),
+            ReadError::Torn(m) => write!(f, "the sidecar's stream ended inside a message ({m})"),
             ReadError::TimedOut => write!(f, "the sidecar sent nothing in time"),
             ReadError::Io(e) => write!(f, "reading from the sidecar: {e}"),
             ReadError::Garbage(m) => write!(f, "the sidecar sent garbage: {m}"),
@@ -98,12 +101,7 @@ fn read_exact(r: &mut impl Read, buf: &mut [u8], at_start: bool) -> Result<(), R
     while filled < buf.len() {
         match r.read(&mut buf[filled..]) {
             Ok(0) if filled == 0 && at_start => return Err(ReadError::Closed),
-            Ok(0) => {
-                return Err(ReadError::Garbage(format!(
-                    "the stream ended inside a message ({filled} of {} bytes)",
-                    buf.len()
-                )));
-            }
+            Ok(0) => return Err(ReadError::Torn(format!("{filled} of {} bytes", buf.len()))),
             Ok(n) => filled += n,
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
             Err(e) => return Err(io_error(e)),

@@ -458,6 +458,14 @@ pub mod device {
             Some(libc::EACCES) => format!("{name}: {e}: the booth's user needs the video group (udev rule)"),
             _ => format!("{name}: {e}"),
         })?;
+        let caps = dev.query_caps().map_err(|e| format!("{name}: not a V4L2 device ({e})"))?;
+        if !caps.capabilities.contains(v4l::capability::Flags::VIDEO_CAPTURE) {
+            // UVC cameras also make a metadata node beside the capture node.
+            return Err(format!(
+                "{name} ({}) is not a capture device; `lifelike-camera list` shows which is",
+                caps.card
+            ));
+        }
         let offered = offers(&dev).map_err(|e| format!("{name}: cannot list formats: {e}"))?;
         let (pixel, w, h) = choose_format(&offered, wanted, preference).map_err(|e| format!("{name}: {e}"))?;
         let asked = v4l::Format::new(w, h, v4l::FourCC::new(&pixel.fourcc()));
