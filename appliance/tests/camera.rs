@@ -523,3 +523,35 @@ fn the_real_sdk_without_a_device_and_a_missing_interpreter_are_errors() {
     assert!(e.contains("cannot start /nonexistent/python"), "{e}");
     assert_eq!(source.stats().starts, 0);
 }
+
+#[test]
+fn lifelike_camera_replays_a_recording_to_the_decoded_frames() {
+    let dir = tempdir("tool");
+    let (format, list) = buffers(PixelFormat::Mjpeg, 3);
+    let mut file = Vec::new();
+    write_recording(&mut file, &format, &list).unwrap();
+    std::fs::write(dir.join("cam.rec"), &file).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lifelike-camera"))
+        .arg("replay")
+        .arg(dir.join("cam.rec"))
+        .arg(dir.join("frames"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("3 frames decoded"));
+    for (k, b) in list.iter().enumerate() {
+        let png = image::open(dir.join(format!("frames/frame-{k:04}.png"))).unwrap().to_rgb8();
+        assert!(png == decode(&format, b).unwrap(), "frame {k}");
+    }
+    // Not a recording: a clear error, no frames.
+    std::fs::write(dir.join("bad.rec"), b"hello").unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lifelike-camera"))
+        .args(["replay"])
+        .arg(dir.join("bad.rec"))
+        .arg(dir.join("none"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a lifelike V4L2 recording"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -129,7 +129,8 @@ mod tests {
             lifelike: std::env::current_exe().expect("the test binary"),
             camera_tool: None,
             ui: None,
-            onnxruntime: None,
+            // Any file stands in for the library: the layout is checked, not the library.
+            onnxruntime: Some(workspace().join("systemd/README.md")),
             config: "# test\n".into(),
         };
         let installed = lay_out(&workspace(), dir, &inputs).expect("lay out");
@@ -173,6 +174,18 @@ mod tests {
         ] {
             assert!(installed.contains(&dir.join(f)), "{f} not installed");
         }
+        // Every path the daemon's unit hands the daemon is one the install lays out (the venv is made on the box).
+        let unit = fs::read_to_string(dir.join("usr/lib/systemd/system/lifelike-kiosk.service")).unwrap();
+        let ort = dir.join("usr/lib/lifelike/libonnxruntime.so");
+        assert!(installed.contains(&ort), "the ONNX Runtime library is installed where ORT_DYLIB_PATH says");
+        for line in unit.lines().filter_map(|l| l.strip_prefix("Environment=")) {
+            let (key, path) = line.split_once('=').expect("KEY=VALUE");
+            if key != "LIFELIKE_DEPTHAI_PYTHON" {
+                assert!(dir.join(path.trim_start_matches('/')).exists(), "{key}={path} is not installed");
+            }
+        }
+        let exec = unit.lines().find_map(|l| l.strip_prefix("ExecStart=")).unwrap();
+        assert!(exec.starts_with("/usr/bin/lifelike kiosk --config /etc/lifelike/kiosk.toml"), "{exec}");
         use std::os::unix::fs::PermissionsExt;
         let mode = fs::metadata(dir.join("usr/bin/lifelike")).unwrap().permissions().mode();
         assert_eq!(mode & 0o777, 0o755);

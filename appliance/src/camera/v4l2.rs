@@ -314,9 +314,10 @@ impl Replay {
             at.set(at.get() + n);
             Ok(s)
         };
-        if take(8)? != RECORDING_MAGIC {
+        if !all.starts_with(RECORDING_MAGIC) {
             return Err("not a lifelike V4L2 recording".into());
         }
+        take(8)?;
         let n = u32::from_le_bytes(take(4)?.try_into().expect("4")) as usize;
         let meta: serde_json::Value = serde_json::from_slice(take(n)?).map_err(|e| format!("bad header: {e}"))?;
         let fourcc = meta["fourcc"].as_str().unwrap_or("");
