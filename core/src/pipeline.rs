@@ -130,8 +130,9 @@ pub fn reconstruct(
     })
 }
 
-/// Runs the texture stage on a rigged clothed surface and gives the avatar its atlas and albedo.
-fn texture_clothed(
+/// Runs the texture stage on a rigged clothed surface and gives the avatar its atlas and albedo (also on an
+/// avatar that already has them: the rig is read back through `surface_vertex`).
+pub fn texture_clothed(
     body: &BodyModel,
     input: &BodyPriorInput,
     mask: &crate::matte::PersonMask,

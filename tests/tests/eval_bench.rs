@@ -35,7 +35,12 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
     assert_eq!(run.subjects.len(), 3);
     for subject in &run.subjects {
         let methods: Vec<&str> = subject.methods.iter().map(|m| m.0.as_str()).collect();
-        assert_eq!(methods, ["pipeline", "body prior", "visual hull"]);
+        // The lit-albedo row is the same clothed surface textured without de-lighting: there when the stage ran.
+        assert!(
+            methods == ["pipeline", "pipeline, lit albedo", "body prior", "visual hull"]
+                || methods == ["pipeline", "body prior", "visual hull"],
+            "{methods:?}"
+        );
         for (method, s) in &subject.methods {
             for v in [s.chamfer_cm, s.p2s_cm, s.normal, s.psnr_db, s.ssim, s.flip] {
                 assert!(v.is_finite(), "{} {method}: {s:?}", subject.name);
@@ -58,6 +63,22 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
                 chamfer("pipeline"),
                 chamfer("body prior")
             );
+            // The texture stage's bar: the de-lit albedo on the clothed surface beats the visual hull's projected
+            // photo in the 4 views and in the input view, and de-lighting helps in the input view.
+            let score = |m: &str| subject.methods.iter().find(|x| x.0 == m).unwrap().1.clone();
+            let (ours, lit, hull) = (score("pipeline"), score("pipeline, lit albedo"), score("visual hull"));
+            println!(
+                "{}: PSNR {:.2} (lit {:.2}, hull {:.2}), input PSNR {:.2} (lit {:.2}, hull {:.2})",
+                subject.name,
+                ours.psnr_db,
+                lit.psnr_db,
+                hull.psnr_db,
+                ours.input_psnr_db,
+                lit.input_psnr_db,
+                hull.input_psnr_db
+            );
+            assert!(ours.psnr_db > hull.psnr_db && ours.input_psnr_db > hull.input_psnr_db, "{}", subject.name);
+            assert!(ours.input_psnr_db > lit.input_psnr_db, "{}: de-lighting does not help", subject.name);
         }
         for image in [
             "input.png",
@@ -74,7 +95,7 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
     }
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&run.json).unwrap()).unwrap();
     assert_eq!(json["subjects"].as_array().unwrap().len(), 3);
-    assert_eq!(json["mean"].as_array().unwrap().len(), 3);
+    assert!((3..=4).contains(&json["mean"].as_array().unwrap().len()));
     assert!(json["peak_rss_mb"].as_f64().unwrap() > 0.0);
     let markdown = std::fs::read_to_string(&run.markdown).unwrap();
     assert!(markdown.contains("| **mean** | visual hull |"));

@@ -28,7 +28,7 @@ pub use subjects::{SubjectSpec, load_mesh_file, subject_set};
 pub enum Profile {
     /// The booth's own settings: the camera's full resolution, 1024^2 texture.
     Booth,
-    /// Quarter-size frames and a 256^2 texture: for the tests.
+    /// Quarter-size frames and a 512^2 texture: for the tests.
     Small,
 }
 
@@ -130,7 +130,7 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         if options.profile == Profile::Small {
             let (w, h) = if options.camera == CameraModel::OakD1080p { (960, 540) } else { (640, 360) };
             config.resolution = Some((w, h));
-            config.texture_size = 256;
+            config.texture_size = 512;
         }
         let texture_size = config.texture_size;
         let mut booth = match spec {
@@ -223,12 +223,32 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             }
             None => (fitted.clone(), prior.avatar.albedo.clone()),
         };
+        // The same surface textured without de-lighting, to show what the booth light costs.
+        let lit = match (&run.clothed, &options.texture, options.delight) {
+            (Some(g), Some(profile), true) => {
+                let mut rigged = lifelike_core::geometry::extract::ClothedAvatar {
+                    avatar: run.avatar.clone(),
+                    surface_vertex: run.surface_vertex.clone(),
+                };
+                lifelike_core::pipeline::texture_clothed(&body, &input, &prior.mask, g, &mut rigged, profile, None)
+                    .map_err(|e| format!("{name}: texture stage without de-lighting: {e}"))?;
+                let mut posed = rigged.avatar.mesh.clone();
+                posed.positions = rigged.surface_vertex.iter().map(|&v| g.positions[v as usize]).collect();
+                posed.normals = lifelike_core::mesh::vertex_normals_welded(&posed.positions, &posed.triangles);
+                Some((posed, rigged.avatar.albedo))
+            }
+            _ => None,
+        };
         let body_prior = (fitted, prior.texture.albedo.clone());
         let photo = LinearImage::from_srgb8(&frame.rgb);
         let hull =
             visual_hull(&prior.mask, &camera, &prior.fit.posed_vertices[..body.body_vertex_count], &body.triangles, 2);
-        let methods: Vec<(&str, (SkinnedMesh, LinearImage))> =
-            vec![("pipeline", pipeline), ("body prior", body_prior), ("visual hull", (hull, photo.clone()))];
+        let mut methods: Vec<(&str, (SkinnedMesh, LinearImage))> = vec![("pipeline", pipeline)];
+        if let Some(lit) = lit {
+            methods.push(("pipeline, lit albedo", lit));
+        }
+        methods.push(("body prior", body_prior));
+        methods.push(("visual hull", (hull, photo.clone())));
 
         let truth = booth.ground_truth();
         // Both meshes in the booth frame, for re-scoring with any other tool.

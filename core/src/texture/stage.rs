@@ -25,6 +25,11 @@ use crate::rng::SplitMix64;
 use glam::{Vec2, Vec3};
 use std::time::{Duration, Instant};
 
+/// Pixels searched around an unseen texel's projection for a trusted pixel of its own part.
+const CONTINUE_RADIUS: i64 = 10;
+/// The unseen head above this fraction of the seen head's height (jaw to crown) is hair.
+const HAIR_FROM: f32 = 0.2;
+
 /// The booth's light as the camera saw the guest: shading = ambient + diffuse · max(0, n · direction).
 /// The simulator knows its own; a real booth measures it once (see README, "Calibrating the light").
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -137,6 +142,8 @@ impl TextureProfile {
             continue_batch: 4096,
             view_size: 64,
             cd_photo_colours: 512,
+            // Generous, so that a loaded test machine runs the same steps (the result is deterministic).
+            time_budget: Duration::from_secs(120),
             ..Self::booth()
         }
     }
@@ -338,6 +345,7 @@ pub fn reconstruct_texture(
         }
     };
     let mut delit = vec![None; (w * h) as usize];
+    let mut pixel_part = vec![usize::MAX; (w * h) as usize];
     let (mut obs_points, mut obs_colours) = (Vec::new(), Vec::new());
     for i in 0..(w * h) as usize {
         let tri = raster.triangle[i];
@@ -351,6 +359,8 @@ pub fn reconstruct_texture(
         let b = raster.barycentric[i];
         let c = delit_at(i, tri, b);
         delit[i] = Some(c);
+        let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
+        pixel_part[i] = input.part[triangles[tri as usize][k] as usize];
         obs_points.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum::<Vec3>());
         obs_colours.push(c);
     }
@@ -401,9 +411,29 @@ pub fn reconstruct_texture(
             texel_state.push(Seen::Yes(c));
             continue;
         }
-        let front = raster.triangle[pixel];
-        let same_part = front != NO_TRIANGLE && part_of(front, raster.barycentric[pixel]) == part;
-        texel_state.push(Seen::No(if same_part && !is_head(input.body, part) { delit[pixel] } else { None }));
+        if is_head(input.body, part) {
+            texel_state.push(Seen::No(None));
+            continue;
+        }
+        // The trusted pixel of the same part nearest to where this texel projects: the part's front right there
+        // (stripes and checks carry round), or beside whatever hides it (the torso's back behind an arm).
+        let mut best: Option<(i64, Vec3)> = None;
+        for dy in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
+            for dx in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
+                let (qx, qy) = (px + dx, py + dy);
+                let d2 = dx * dx + dy * dy;
+                if qx < 0 || qy < 0 || qx >= w as i64 || qy >= h as i64 || best.is_some_and(|(b, _)| b <= d2) {
+                    continue;
+                }
+                let q = (qy as u32 * w + qx as u32) as usize;
+                if let Some(c) = delit[q]
+                    && pixel_part[q] == part
+                {
+                    best = Some((d2, c));
+                }
+            }
+        }
+        texel_state.push(Seen::No(best.map(|(_, c)| c)));
     }
     let seen = texel_state.iter().filter(|s| matches!(s, Seen::Yes(_))).count();
     report.seen_fraction = seen as f32 / texels.len().max(1) as f32;
@@ -453,7 +483,8 @@ pub fn reconstruct_texture(
             Seen::No(Some(c)) => c,
             Seen::No(None) => match hair {
                 Some(hair)
-                    if is_head(input.body, part) && p_bind.y > head_span.0 + 0.45 * (head_span.1 - head_span.0) =>
+                    if is_head(input.body, part)
+                        && p_bind.y > head_span.0 + HAIR_FROM * (head_span.1 - head_span.0) =>
                 {
                     hair
                 }
