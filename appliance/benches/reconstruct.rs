@@ -1,5 +1,5 @@
 //! The whole reconstruction of a booth guest (fit + geometry stage + texture + rig + GLB export) at the booth
-//! profile on simulated guests, against the budget (<= 60 s per guest, geometry <= 35 s, peak RSS
+//! profile on simulated guests, against the issues' budgets (<= 60 s per guest, geometry <= 35 s, texture <= 15 s, peak RSS
 //! <= 2 GB on 2 cores), with the geometry stage's steps/s and Ψ_g's points/s beside the field bench's roofline.
 //! Prints figures, asserts nothing.
 
@@ -34,7 +34,8 @@ fn main() {
             texture_size: 1024,
         };
         let t = Instant::now();
-        let run = reconstruct(&models, &body, &input, &StageOptions::default()).expect("reconstruction");
+        let options = StageOptions { light: Some(booth.light()), ..StageOptions::default() };
+        let run = reconstruct(&models, &body, &input, &options).expect("reconstruction");
         let glb = run.avatar.to_glb("bench").expect("GLB");
         let total = t.elapsed().as_secs_f64();
         println!(
@@ -66,6 +67,18 @@ fn main() {
                 r.fine_grid_tets,
                 r.triangles,
                 if r.stopped_by_time { " (stopped by the time budget)" } else { "" }
+            );
+        }
+        if let Some(t) = &run.texture {
+            let stage = run.timings.iter().find(|(s, _)| *s == "texture stage").map_or(0.0, |(_, d)| d.as_secs_f64());
+            println!(
+                "  texture: {stage:.1} s (budget 15 s), {} steps, {} charts at {:.0} texels/m, {:.0}% of texels seen, {} trusted pixels; {}",
+                t.steps,
+                t.charts,
+                t.texels_per_metre,
+                100.0 * t.seen_fraction,
+                t.recon_pixels,
+                t.timings.iter().map(|(n, d)| format!("{n} {:.2} s", d.as_secs_f64())).collect::<Vec<_>>().join(", ")
             );
         }
     }
