@@ -295,6 +295,27 @@ fn a_replayed_stream_gives_the_decoded_references_and_reconnects() {
         source.lock_exposure(false).unwrap();
         assert_eq!(locks.lock().unwrap().last(), Some(&false));
     }
+    // A corrupt buffer between good ones (a lost USB transfer) is skipped; a camera sending only bad ones fails.
+    let (format, mut list) = buffers(PixelFormat::Mjpeg, 3);
+    let half = list[1].bytes.len() / 2;
+    list[1].bytes.truncate(half);
+    let path = dir.join("glitch.rec");
+    let mut file = Vec::new();
+    write_recording(&mut file, &format, &list).unwrap();
+    std::fs::write(&path, &file).unwrap();
+    let (mut source, _) = Replay::source(path.clone(), false, 60.0);
+    assert!(source.grab().unwrap().rgb == decode(&format, &list[0]).unwrap());
+    let after = source.grab().unwrap();
+    assert!(after.rgb == decode(&format, &list[2]).unwrap() && after.timestamp_us == 2 * 33_333);
+    for b in &mut list {
+        b.bytes.truncate(100);
+    }
+    let mut file = Vec::new();
+    write_recording(&mut file, &format, &[list.clone(), list.clone()].concat()).unwrap();
+    std::fs::write(&path, &file).unwrap();
+    let (mut source, _) = Replay::source(path, false, 60.0);
+    let e = source.grab().unwrap_err().to_string();
+    assert!(e.contains(&format!("{} buffers in a row could not be decoded", v4l2::MAX_BAD_BUFFERS)), "{e}");
     // A recording that lies about its size is refused frame by frame, not decoded into the wrong shape.
     let (mut format, list) = buffers(PixelFormat::Mjpeg, 1);
     format.width = 64;

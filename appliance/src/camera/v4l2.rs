@@ -145,6 +145,9 @@ pub fn decode(format: &StreamFormat, buffer: &RawBuffer) -> Result<image::RgbIma
     Ok(rgb)
 }
 
+/// Consecutive undecodable buffers a grab skips before it fails.
+pub const MAX_BAD_BUFFERS: usize = 4;
+
 /// Opens (and re-opens) a stream: the device path or a recording.
 pub type Opener = Box<dyn FnMut() -> Result<Box<dyn BufferStream>, String> + Send>;
 
@@ -211,14 +214,26 @@ impl V4l2Source {
         let name = self.name.clone();
         let s = self.stream()?;
         let format = s.format();
-        let buffer = match s.next() {
-            Ok(b) => b,
-            Err(e) => {
-                self.stream = None;
-                return Err(format!("{name}: the camera stopped delivering frames: {e}"));
+        // A single bad buffer (a USB transfer lost data) is skipped; only a camera that keeps sending undecodable
+        // buffers is an error.
+        let mut skipped = Vec::new();
+        let (buffer, rgb) = loop {
+            let buffer = match s.next() {
+                Ok(b) => b,
+                Err(e) => {
+                    self.stream = None;
+                    return Err(format!("{name}: the camera stopped delivering frames: {e}"));
+                }
+            };
+            match decode(&format, &buffer) {
+                Ok(rgb) => break (buffer, rgb),
+                Err(e) if skipped.len() + 1 < MAX_BAD_BUFFERS => skipped.push(e),
+                Err(e) => return Err(format!("{name}: {MAX_BAD_BUFFERS} buffers in a row could not be decoded: {e}")),
             }
         };
-        let rgb = decode(&format, &buffer).map_err(|e| format!("{name}: {e}"))?;
+        if let Some(e) = skipped.last() {
+            eprintln!("lifelike camera: {name}: skipped {} bad buffer(s): {e}", skipped.len());
+        }
         let first = *self.first_timestamp.get_or_insert(buffer.timestamp_us);
         let (w, h) = (format.width, format.height);
         let fx = 0.5 * w as f32 / (0.5 * self.hfov_degrees.to_radians()).tan();
