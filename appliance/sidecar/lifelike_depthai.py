@@ -3,13 +3,16 @@
 or from files in --simulate mode, sent to the kiosk daemon on an inherited Unix socket (--fd N) in the framing of
 appliance/src/camera/framing.rs (version 1: a 72-byte header with sizes and CRC-32s, then the payloads).
 
-The daemon starts this process, reads it, and kills and restarts it when it exits, hangs or sends garbage.
+The daemon starts this process, reads it, and kills and restarts it when it exits, hangs or sends garbage. The daemon
+also sends controls on the same socket ("hold-exposure" for the capture, "auto-exposure" after it); each is echoed
+back once applied.
 --exit-after / --hang-after / --garbage-after N make the simulation fail on purpose after N frames (tests).
 """
 
 import argparse
 import json
 import os
+import select
 import socket
 import struct
 import sys
@@ -18,7 +21,7 @@ import zlib
 
 MAGIC = b"LLDA"
 VERSION = 1
-KIND_HELLO, KIND_FRAME, KIND_ERROR = 1, 2, 3
+KIND_HELLO, KIND_FRAME, KIND_ERROR, KIND_CONTROL = 1, 2, 3, 4
 FLAG_DEPTH, FLAG_EMPTY_BOOTH = 1, 2
 # Everything before the header's own checksum (see framing.rs for the table).
 HEAD = struct.Struct("<4sHHIQQIIII4fII")
@@ -39,6 +42,31 @@ class Link:
         data = text.encode("utf-8")
         self.sock.sendall(message(kind, 0, 0, 0, 0, 0, data, b"", (0.0, 0.0, 0.0, 0.0)))
         self.sock.sendall(data)
+
+    def _read_exact(self, n):
+        data = b""
+        while len(data) < n:
+            chunk = self.sock.recv(n - len(data))
+            if not chunk:
+                raise ConnectionResetError("the daemon closed the socket")
+            data += chunk
+        return data
+
+    def controls(self):
+        """The control messages waiting on the socket (never blocks when none is there)."""
+        found = []
+        while select.select([self.sock], [], [], 0)[0]:
+            head = self._read_exact(HEAD.size + 4)
+            fields = HEAD.unpack(head[:HEAD.size])
+            if fields[0] != MAGIC or struct.unpack("<I", head[HEAD.size:])[0] != zlib.crc32(head[:HEAD.size]):
+                raise SystemExit("the daemon sent a malformed control message")
+            if fields[1] != VERSION or fields[2] != KIND_CONTROL or fields[8] > 1024 or fields[9] != 0:
+                raise SystemExit(f"unexpected message from the daemon: version {fields[1]} kind {fields[2]}")
+            text = self._read_exact(fields[8])
+            if zlib.crc32(text) != fields[14]:
+                raise SystemExit("control message checksum mismatch")
+            found.append(text.decode("utf-8"))
+        return found
 
     def frame(self, seq, ts_us, width, height, rgb, depth, intrinsics, empty_booth=False):
         flags = (FLAG_DEPTH if depth else 0) | (FLAG_EMPTY_BOOTH if empty_booth else 0)
@@ -82,6 +110,8 @@ def simulate(link, args):
             link.sock.sendall(b"\x00GARBAGE\xff" * 4096)
             while True:
                 time.sleep(3600)
+        for control in link.controls():
+            link.text(KIND_CONTROL, control)  # nothing to hold in recorded frames: confirmed as applied
         ts_us = int((time.monotonic() - start) * 1e6)
         link.frame(seq, ts_us, width, height, rgb, depth, intrinsics, empty_booth=empty)
         seq += 1
@@ -111,6 +141,7 @@ def device(link, args):
         rgb_out.link(sync.inputs["rgb"])
         stereo.depth.link(sync.inputs["depth"])
         queue = sync.out.createOutputQueue(maxSize=2, blocking=False)
+        control_queue = colour.inputControl.createInputQueue()
         dev = pipeline.getDefaultDevice()
         m = dev.readCalibration().getCameraIntrinsics(dai.CameraBoardSocket.CAM_A, width, height)
         intrinsics = (m[0][0], m[1][1], m[0][2], m[1][2])
@@ -118,6 +149,13 @@ def device(link, args):
         pipeline.start()
         seq = 0
         while pipeline.isRunning():
+            for control in link.controls():
+                held = control == "hold-exposure"
+                ctrl = dai.CameraControl()
+                ctrl.setAutoExposureLock(held)
+                ctrl.setAutoWhiteBalanceLock(held)
+                control_queue.send(ctrl)
+                link.text(KIND_CONTROL, control)
             group = queue.get()
             rgb, depth = group["rgb"], group["depth"]
             colour_bytes = rgb.getFrame().tobytes()

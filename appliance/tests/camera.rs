@@ -576,3 +576,33 @@ fn lifelike_camera_replays_a_recording_to_the_decoded_frames() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a lifelike V4L2 recording"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn the_exposure_hold_reaches_the_sidecar_and_survives_a_restart() {
+    let frame = oak_like_frame(64, 36, 2);
+    let dir = simulation("exposure", &[("live", &frame, false)]);
+    let mut source = DepthAiSource::start(sidecar(&dir, &["--fps", "60"]));
+    source.grab().unwrap();
+    source.hold_exposure(true).unwrap();
+    assert_eq!(source.stats().controls, vec!["hold-exposure"]);
+    // A sidecar restarted during the capture is told again, unasked: its camera came back in the automatics.
+    let pid = source.stats().pid.unwrap();
+    // SAFETY: kill on our own child's pid.
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    while source.grab().is_ok() {}
+    grab_until_ok(&mut source, 3);
+    assert_eq!(source.stats().controls, vec!["hold-exposure", "hold-exposure"]);
+    source.hold_exposure(false).unwrap();
+    assert_eq!(source.stats().controls.last().map(String::as_str), Some("auto-exposure"));
+    drop(source);
+    // A sidecar that stopped reading does not confirm: an error, not a wait forever (here before the hang is
+    // noticed and the sidecar replaced).
+    let mut config = sidecar(&dir, &["--hang-after", "1"]);
+    (config.frame_timeout, config.grab_timeout) = (Duration::from_secs(30), Duration::from_millis(500));
+    let mut source = DepthAiSource::start(config);
+    source.grab().unwrap();
+    let e = source.hold_exposure(true).unwrap_err();
+    assert!(e.contains("not confirmed"), "{e}");
+    drop(source);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

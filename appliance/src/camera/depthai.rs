@@ -63,6 +63,8 @@ pub struct SidecarStats {
     pub failures: Vec<String>,
     /// What the running sidecar said in its hello.
     pub hello: Option<String>,
+    /// The controls sidecars confirmed, in order.
+    pub controls: Vec<String>,
     pub pid: Option<u32>,
 }
 
@@ -75,6 +77,10 @@ struct Shared {
     plate: Option<Arc<Frame>>,
     stats: SidecarStats,
     stop: bool,
+    /// The write side of the running sidecar's socket, for controls.
+    writer: Option<UnixStream>,
+    /// Exposure held (the capture) or automatic; sent again to each new sidecar.
+    exposure_held: bool,
 }
 
 pub struct DepthAiSource {
@@ -105,6 +111,29 @@ impl DepthAiSource {
 
     /// Waits up to `timeout` for a frame newer than the last one returned; an error when the sidecar failed in
     /// the meantime (reported once per failure) or nothing came.
+    /// Holds the OAK's auto exposure and white balance at their current values for the capture (`true`) or lets
+    /// them run (`false`); returns once the sidecar confirms it. A restarted sidecar gets the same state.
+    pub fn hold_exposure(&mut self, held: bool) -> Result<(), String> {
+        let (lock, cv) = &*self.shared;
+        let deadline = Instant::now() + self.config.grab_timeout;
+        let mut s = lock.lock().expect("not poisoned");
+        s.exposure_held = held;
+        let acked = s.stats.controls.len();
+        let sent = s.writer.as_mut().map(|w| send_control(w, held));
+        if !matches!(sent, Some(Ok(()))) {
+            return Err(format!("DepthAI sidecar: cannot send the exposure control ({sent:?})"));
+        }
+        let want = control_text(held);
+        while !s.stats.controls[acked.min(s.stats.controls.len())..].iter().any(|c| c == want) {
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(format!("DepthAI sidecar: `{want}` was not confirmed in time"));
+            }
+            s = cv.wait_timeout(s, deadline - now).expect("not poisoned").0;
+        }
+        Ok(())
+    }
+
     fn next_frame(&mut self, timeout: Duration) -> Result<Arc<Frame>, String> {
         let (lock, cv) = &*self.shared;
         let deadline = Instant::now() + timeout;
@@ -236,7 +265,11 @@ fn supervise(config: &SidecarConfig, shared: &(Mutex<Shared>, Condvar)) {
                 }
                 let _ = child.kill();
                 let status = child.wait().map(|s| format!(" ({s})")).unwrap_or_default();
-                lock.lock().expect("not poisoned").stats.pid = None;
+                {
+                    let mut s = lock.lock().expect("not poisoned");
+                    s.stats.pid = None;
+                    s.writer = None;
+                }
                 format!("{failure}{status}")
             }
         };
@@ -264,16 +297,44 @@ fn supervise(config: &SidecarConfig, shared: &(Mutex<Shared>, Condvar)) {
     }
 }
 
+fn control_text(held: bool) -> &'static str {
+    if held { "hold-exposure" } else { "auto-exposure" }
+}
+
+fn send_control(w: &mut UnixStream, held: bool) -> std::io::Result<()> {
+    framing::write_text(w, framing::KIND_CONTROL, control_text(held))
+}
+
 /// Reads messages until the sidecar fails; returns why, and whether it delivered any frame.
 fn stream_frames(config: &SidecarConfig, stream: UnixStream, shared: &(Mutex<Shared>, Condvar)) -> (String, bool) {
     let (lock, cv) = shared;
     let _ = stream.set_read_timeout(Some(config.start_timeout));
+    {
+        let mut s = lock.lock().expect("not poisoned");
+        s.writer = stream.try_clone().ok();
+        if let Some(w) = &s.writer {
+            // A control must never block the daemon on a sidecar that stopped reading.
+            let _ = w.set_write_timeout(Some(Duration::from_secs(1)));
+        }
+        // A new sidecar starts in the automatics: a held exposure is held again.
+        if s.exposure_held {
+            let mut w = s.writer.take();
+            if let Some(w) = &mut w {
+                let _ = send_control(w, true);
+            }
+            s.writer = w;
+        }
+    }
     let mut reader = BufReader::with_capacity(1 << 20, &stream);
     let mut streaming = false;
     loop {
         match framing::read_message(&mut reader) {
             Ok(Message::Hello(text)) => lock.lock().expect("not poisoned").stats.hello = Some(text),
             Ok(Message::Error(text)) => return (format!("reported: {text}"), streaming),
+            Ok(Message::Control(text)) => {
+                lock.lock().expect("not poisoned").stats.controls.push(text);
+                cv.notify_all();
+            }
             Ok(Message::Frame { frame, empty_booth, .. }) => {
                 if !streaming {
                     streaming = true;

@@ -7,7 +7,8 @@
 //! off size field
 //!   0    4 magic "LLDA"
 //!   4    2 version (1)
-//!   6    2 kind: 1 hello (payload A: UTF-8 text), 2 frame, 3 error (payload A: UTF-8 text, the sidecar stops)
+//!   6    2 kind: 1 hello (payload A: UTF-8 text), 2 frame, 3 error (payload A: UTF-8 text, the sidecar stops),
+//!          4 control (payload A: "hold-exposure" or "auto-exposure"; daemon -> sidecar, echoed back once applied)
 //!   8    4 flags: bit 0 depth present, bit 1 the booth is empty (a clean plate)
 //!  12    8 sequence
 //!  20    8 timestamp, microseconds (the device's clock)
@@ -32,6 +33,7 @@ pub const MAX_TEXT: u32 = 64 * 1024;
 pub const KIND_HELLO: u16 = 1;
 pub const KIND_FRAME: u16 = 2;
 pub const KIND_ERROR: u16 = 3;
+pub const KIND_CONTROL: u16 = 4;
 pub const FLAG_DEPTH: u32 = 1;
 pub const FLAG_EMPTY_BOOTH: u32 = 2;
 
@@ -39,8 +41,14 @@ pub const FLAG_EMPTY_BOOTH: u32 = 2;
 #[derive(Debug)]
 pub enum Message {
     Hello(String),
-    Frame { frame: Frame, sequence: u64, empty_booth: bool },
+    Frame {
+        frame: Frame,
+        sequence: u64,
+        empty_booth: bool,
+    },
     Error(String),
+    /// A control the sidecar applied (its echo of the daemon's).
+    Control(String),
 }
 
 /// Why reading failed: the stream ended where a message could begin (the sidecar closed it), or anything else.
@@ -136,12 +144,16 @@ pub fn read_message(r: &mut impl Read) -> Result<Message, ReadError> {
         Ok(buf)
     };
     match kind {
-        KIND_HELLO | KIND_ERROR => {
+        KIND_HELLO | KIND_ERROR | KIND_CONTROL => {
             if len_a > MAX_TEXT || len_b != 0 {
                 return Err(ReadError::Garbage(format!("text message of {len_a}+{len_b} bytes")));
             }
             let text = String::from_utf8_lossy(&payload(r, len_a, crc_a, "text")?).into_owned();
-            Ok(if kind == KIND_HELLO { Message::Hello(text) } else { Message::Error(text) })
+            Ok(match kind {
+                KIND_HELLO => Message::Hello(text),
+                KIND_ERROR => Message::Error(text),
+                _ => Message::Control(text),
+            })
         }
         KIND_FRAME => {
             if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE {
@@ -222,7 +234,7 @@ pub fn write_frame(w: &mut impl Write, frame: &Frame, sequence: u64, empty_booth
     w.write_all(&depth)
 }
 
-/// Writes a hello or error message.
+/// Writes a hello, error or control message.
 pub fn write_text(w: &mut impl Write, kind: u16, text: &str) -> io::Result<()> {
     let h = header(kind, 0, 0, 0, (0, 0), text.as_bytes(), &[]);
     w.write_all(&finish(h, [0.0; 4], text.as_bytes(), &[]))?;

@@ -169,8 +169,7 @@ impl Booth for CameraBooth {
     fn hold_exposure(&mut self, held: bool) -> Result<(), String> {
         match &mut self.camera {
             RealSource::V4l2(s) => s.lock_exposure(held),
-            // The OAK keeps its automatics: its sidecar takes no commands yet.
-            RealSource::DepthAi(_) => Ok(()),
+            RealSource::DepthAi(s) => s.hold_exposure(held),
         }
     }
 }
