@@ -108,8 +108,9 @@ pub fn yuyv_to_rgb(data: &[u8], width: u32, height: u32, stride: u32, encoding: 
 
 /// One MJPEG buffer to RGB. UVC cameras often leave out the Huffman tables (the decoder is then meant to use the
 /// standard tables of JPEG Annex K.3, as Motion-JPEG in AVI does). A buffer without a DHT segment also gets the
-/// `AVI1` APP0 marker, under which zune-jpeg (image's decoder) is documented to load those tables; the tests
-/// check that a JPEG with its tables stripped decodes exactly as the original.
+/// `AVI1` APP0 marker, under which zune-jpeg (image's decoder) loads those tables (0.5.15 decodes such buffers
+/// without it too; the marker keeps that from depending on the version). The tests check that a JPEG with its
+/// tables stripped decodes exactly as the original.
 pub fn mjpeg_to_rgb(data: &[u8]) -> Result<RgbImage, String> {
     if data.len() < 4 || data[0..2] != [0xFF, 0xD8] {
         return Err(format!("MJPEG buffer of {} bytes does not start with a JPEG SOI marker", data.len()));
