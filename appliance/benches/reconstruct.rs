@@ -34,7 +34,10 @@ fn main() {
             texture_size: 1024,
         };
         let t = Instant::now();
-        let options = StageOptions { light: Some(booth.light()), ..StageOptions::default() };
+        let options = StageOptions {
+            lighting: lifelike_core::texture::Lighting::Known(booth.light()),
+            ..StageOptions::default()
+        };
         let run = reconstruct(&models, &body, &input, &options).expect("reconstruction");
         let glb = run.avatar.to_glb("bench").expect("GLB");
         let total = t.elapsed().as_secs_f64();

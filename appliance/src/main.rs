@@ -17,7 +17,7 @@ const USAGE: &str = "usage:
                 [--min-height M] [--max-height M]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap]
-                [--texture booth|paper|ci|off] [--no-delight]
+                [--texture booth|direct|paper|ci|off] [--light known|estimated|none]
   lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
                 [--geometry booth|ci|off] [--controller none|hid|simulated]
   lifelike status [--config FILE | --socket PATH]
@@ -125,8 +125,10 @@ const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photograp
   --geometry booth|paper|ci|off   the geometry stage's profile
   --no-depth, --no-thickness      switch a signal of the geometry stage off
   --gap                           switch the prior's gap hull on
-  --texture booth|paper|ci|off    the texture stage's profile (off: the body's projected texture)
-  --no-delight                    keep the booth's light in the albedo (no de-lighting)";
+  --texture booth|direct|paper|ci|off   the texture stage's profile (off: the body's projected texture;
+                                  direct: no Ψ_c, the de-lit photo and the continuation baked as they are)
+  --light known|estimated|none    de-light with the simulated booth's light (default), one estimated from the
+                                  photo, or not at all";
 
 /// `--help` / `-h` for `demo` and `eval` (`reconstruct` parses its own), `lifelike help` and `lifelike --help`.
 fn help_text(args: &[String]) -> Option<String> {
@@ -140,7 +142,7 @@ fn help_text(args: &[String]) -> Option<String> {
 }
 
 fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, String> {
-    use lifelike_appliance::eval::{EvalOptions, Profile, SubjectSpec, subject_set};
+    use lifelike_appliance::eval::{EvalOptions, LightingChoice, Profile, SubjectSpec, subject_set};
     let (mut set, mut files) = (None, Vec::new());
     let mut options = EvalOptions {
         subjects: Vec::new(),
@@ -151,7 +153,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         geometry: None,
         signals: lifelike_core::geometry::Signals::default(),
         texture: None,
-        delight: true,
+        lighting: LightingChoice::Known,
     };
     let mut geometry: Option<String> = None;
     let mut texture: Option<String> = None;
@@ -197,7 +199,14 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--no-thickness" => options.signals.prior_thickness = false,
             "--gap" => options.signals.gap_hull = true,
             "--texture" => texture = Some(value()?),
-            "--no-delight" => options.delight = false,
+            "--light" => {
+                options.lighting = match value()?.as_str() {
+                    "known" => LightingChoice::Known,
+                    "estimated" => LightingChoice::Estimated,
+                    "none" => LightingChoice::AsIs,
+                    other => return Err(format!("--light {other}: expected known, estimated or none")),
+                }
+            }
             other => return Err(format!("unknown option {other}\n{USAGE}")),
         }
     }

@@ -10,8 +10,8 @@ use crate::geometry::{ClothedGeometry, GeometryInput, GeometryProfile, Signals, 
 use crate::guidance::NoGuidance;
 use crate::image::LinearImage;
 use crate::person::PersonModels;
-use crate::texture::stage::{SurfaceRig, TextureReport};
-use crate::texture::{BoothLight, TextureInput, TextureProfile, reconstruct_texture};
+use crate::texture::stage::{Lighting, SurfaceRig, TextureReport};
+use crate::texture::{TextureInput, TextureProfile, reconstruct_texture};
 use std::time::{Duration, Instant};
 
 /// Which avatar a reconstruction wrote.
@@ -51,8 +51,8 @@ pub struct StageOptions {
     pub signals: Signals,
     /// TeCH's texture stage on the clothed surface (None: the body's projected texture in the body's UVs).
     pub texture: Option<TextureProfile>,
-    /// The booth's light, to de-light the photo (None: its colours as they are).
-    pub light: Option<BoothLight>,
+    /// Where the light to de-light the photo with comes from.
+    pub lighting: Lighting,
 }
 
 impl Default for StageOptions {
@@ -61,7 +61,7 @@ impl Default for StageOptions {
             geometry: Some(GeometryProfile::booth()),
             signals: Signals::default(),
             texture: Some(TextureProfile::booth()),
-            light: None,
+            lighting: Lighting::Estimated,
         }
     }
 }
@@ -108,7 +108,7 @@ pub fn reconstruct(
     let outcome = outcome.and_then(|(g, mut rigged)| {
         let Some(texture) = &options.texture else { return Ok((g, rigged, None)) };
         let t = Instant::now();
-        let report = texture_clothed(body, input, &prior.mask, &g, &mut rigged, texture, options.light)?;
+        let report = texture_clothed(body, input, &prior.mask, &g, &mut rigged, texture, options.lighting)?;
         timings.push(("texture stage", t.elapsed()));
         Ok((g, rigged, Some(report)))
     });
@@ -139,7 +139,7 @@ pub fn texture_clothed(
     clothed: &ClothedGeometry,
     rigged: &mut extract::ClothedAvatar,
     profile: &TextureProfile,
-    light: Option<BoothLight>,
+    lighting: Lighting,
 ) -> Result<TextureReport> {
     let rig = SurfaceRig::of(&rigged.avatar.mesh, &rigged.surface_vertex, clothed.positions.len())?;
     let part = rig.dominant_part();
@@ -153,7 +153,7 @@ pub fn texture_clothed(
         camera: input.camera,
         photo: &photo,
         mask,
-        light,
+        lighting,
         size: input.texture_size,
     };
     let textured = reconstruct_texture(&texture_input, profile, &mut NoGuidance, 0x7E_C4)?;

@@ -28,7 +28,7 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
         geometry: lifelike_core::geometry::GeometryProfile::named("ci"),
         signals: lifelike_core::geometry::Signals::default(),
         texture: lifelike_core::texture::TextureProfile::named("ci"),
-        delight: true,
+        lighting: lifelike_appliance::eval::LightingChoice::Known,
     };
     let run = run(&options).expect("the bench runs");
     println!("{}", run.table);

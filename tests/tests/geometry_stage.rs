@@ -11,7 +11,7 @@ use lifelike_core::geometry::{GeometryInput, GeometryProfile, Signals, reconstru
 use lifelike_core::matte::PersonMask;
 use lifelike_core::person::PersonModels;
 use lifelike_core::pipeline::{AvatarKind, Reconstruction, StageOptions, reconstruct};
-use lifelike_core::texture::TextureProfile;
+use lifelike_core::texture::{Lighting, TextureProfile};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
 use lifelike_tests::validate_glb;
 use std::sync::OnceLock;
@@ -49,7 +49,12 @@ fn run(booth: &mut SimulatedBooth, geometry: Option<GeometryProfile>) -> Reconst
         models(),
         body(),
         &input,
-        &StageOptions { geometry, signals: Signals::default(), texture: TextureProfile::named("ci"), light: None },
+        &StageOptions {
+            geometry,
+            signals: Signals::default(),
+            texture: TextureProfile::named("ci"),
+            lighting: Lighting::Estimated,
+        },
     )
     .unwrap()
 }
@@ -242,7 +247,7 @@ fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, Strin
             geometry: GeometryProfile::named("ci"),
             signals: Signals::default(),
             texture: TextureProfile::named("ci"),
-            light: None,
+            lighting: Lighting::Estimated,
         },
     )
     .map_err(|e| e.to_string())

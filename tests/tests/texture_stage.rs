@@ -1,6 +1,6 @@
-//! TeCH's texture stage on a simulated guest whose true albedo is known: de-lighting with the booth's light
-//! brings the baked colours close to the true albedo where the photo sees the guest, and much closer than the
-//! photo's lit colours; the unseen back takes the garments' colours, not a smear of one.
+//! TeCH's texture stage on a simulated guest whose true albedo is known: de-lighting with the booth's light (or
+//! one estimated from the photo) brings the baked colours close to the true albedo where the photo sees the
+//! guest, and much closer than the photo's lit colours; the unseen back takes the garments' colours, not a smear.
 
 use glam::Vec3;
 use lifelike_core::body::BodyModel;
@@ -10,7 +10,7 @@ use lifelike_core::image::LinearImage;
 use lifelike_core::matte::PersonMask;
 use lifelike_core::render::raster::NO_TRIANGLE;
 use lifelike_core::texture::stage::occlusion_mask;
-use lifelike_core::texture::{TextureInput, TextureProfile, reconstruct_texture};
+use lifelike_core::texture::{Lighting, TextureInput, TextureProfile, reconstruct_texture};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
 
 #[test]
@@ -44,13 +44,14 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
             camera,
             photo: &photo,
             mask: &mask,
-            light,
+            lighting: light,
             size: 512,
         };
         reconstruct_texture(&input, &TextureProfile::ci(), &mut NoGuidance, 1).unwrap()
     };
-    let lit = run(None);
-    let delit = run(Some(booth.light()));
+    let lit = run(Lighting::AsIs);
+    let delit = run(Lighting::Known(booth.light()));
+    let estimated = run(Lighting::Estimated);
     assert!(delit.report.seen_fraction > 0.2 && delit.report.seen_fraction < 0.7, "{:?}", delit.report);
 
     // Compare where L_recon pulls: the baked colour at each trusted pixel's surface point against the truth there.
@@ -73,13 +74,20 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
         }
         (sum / n as f64) as f32
     };
-    let (e_lit, e_delit) = (error(&lit), error(&delit));
+    let (e_lit, e_delit, e_estimated) = (error(&lit), error(&delit), error(&estimated));
+    let (truth_light, found) = (booth.light(), estimated.report.light.expect("a light is estimated"));
     println!(
-        "mean absolute albedo error over {} trusted pixels: photo as it is {e_lit:.4}, de-lit {e_delit:.4}",
-        delit.report.recon_pixels
+        "mean absolute albedo error over {} trusted pixels: photo as it is {e_lit:.4}, de-lit with the booth's light \
+         {e_delit:.4}, with the light estimated from the photo {e_estimated:.4} ({:.0} degrees off, ambient share {:.2} \
+         against {:.2})",
+        delit.report.recon_pixels,
+        found.direction.dot(truth_light.direction).clamp(-1.0, 1.0).acos().to_degrees(),
+        found.ambient / (found.ambient + found.diffuse),
+        truth_light.ambient / (truth_light.ambient + truth_light.diffuse)
     );
     assert!(e_delit < 0.6 * e_lit, "de-lighting does not help: {e_delit} vs {e_lit}");
     assert!(e_delit < 0.035, "de-lit albedo error {e_delit}");
+    assert!(e_estimated < 0.8 * e_lit, "the estimated light does not help: {e_estimated} vs {e_lit}");
 
     // The back: rendered from behind, the skirt and the top keep distinct colours (no one-colour smear), close
     // to the truth's mean on each.

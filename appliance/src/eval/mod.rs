@@ -16,12 +16,19 @@ use lifelike_core::image::LinearImage;
 use lifelike_core::mesh::{SeamSplit, SkinnedMesh};
 use lifelike_core::person::PersonModels;
 use lifelike_core::pipeline::{StageOptions, reconstruct};
-use lifelike_core::texture::TextureProfile;
+use lifelike_core::texture::{Lighting, TextureProfile};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 pub use subjects::{SubjectSpec, load_mesh_file, subject_set};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LightingChoice {
+    Known,
+    Estimated,
+    AsIs,
+}
 
 /// How hard the reconstruction works.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,8 +61,9 @@ pub struct EvalOptions {
     pub signals: Signals,
     /// The texture stage's profile on the clothed surface (None: the body's projected texture).
     pub texture: Option<TextureProfile>,
-    /// De-light the photo with the booth's (simulated) light.
-    pub delight: bool,
+    /// The light the texture stage de-lights with: the simulated booth's own (`known`), estimated from the photo,
+    /// or none.
+    pub lighting: LightingChoice,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -159,7 +167,11 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             geometry: options.geometry.clone(),
             signals: options.signals,
             texture: options.texture.clone(),
-            light: options.delight.then(|| booth.light()),
+            lighting: match options.lighting {
+                LightingChoice::Known => Lighting::Known(booth.light()),
+                LightingChoice::Estimated => Lighting::Estimated,
+                LightingChoice::AsIs => Lighting::AsIs,
+            },
         };
         let run = reconstruct(&models, &body, &input, &stages).map_err(|e| format!("{name}: {e}"))?;
         let total_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -194,6 +206,17 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             );
         }
         if let Some(t) = &run.texture {
+            if let Some(l) = t.light {
+                let truth = booth.light();
+                eprintln!(
+                    "  light: direction {:.2?} ambient {:.2} diffuse {:.2} ({:.0} degrees from the booth's, which has ambient share {:.2})",
+                    l.direction.to_array(),
+                    l.ambient,
+                    l.diffuse,
+                    l.direction.dot(truth.direction).clamp(-1.0, 1.0).acos().to_degrees(),
+                    truth.ambient / (truth.ambient + truth.diffuse)
+                );
+            }
             eprintln!(
                 "  texture: {} charts, {:.0} texels/m, stretch <= {:.2}, {} trusted px ({} excluded by m_occ), {:.0}% of texels seen, {} steps, L_recon {:.4} -> {:.4}, L_CD {:.4} -> {:.4}; {:?}",
                 t.charts,
@@ -224,14 +247,22 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             None => (fitted.clone(), prior.avatar.albedo.clone()),
         };
         // The same surface textured without de-lighting, to show what the booth light costs.
-        let lit = match (&run.clothed, &options.texture, options.delight) {
-            (Some(g), Some(profile), true) => {
+        let lit = match (&run.clothed, &options.texture, options.lighting) {
+            (Some(g), Some(profile), LightingChoice::Known | LightingChoice::Estimated) => {
                 let mut rigged = lifelike_core::geometry::extract::ClothedAvatar {
                     avatar: run.avatar.clone(),
                     surface_vertex: run.surface_vertex.clone(),
                 };
-                lifelike_core::pipeline::texture_clothed(&body, &input, &prior.mask, g, &mut rigged, profile, None)
-                    .map_err(|e| format!("{name}: texture stage without de-lighting: {e}"))?;
+                lifelike_core::pipeline::texture_clothed(
+                    &body,
+                    &input,
+                    &prior.mask,
+                    g,
+                    &mut rigged,
+                    profile,
+                    Lighting::AsIs,
+                )
+                .map_err(|e| format!("{name}: texture stage without de-lighting: {e}"))?;
                 let mut posed = rigged.avatar.mesh.clone();
                 posed.positions = rigged.surface_vertex.iter().map(|&v| g.positions[v as usize]).collect();
                 posed.normals = lifelike_core::mesh::vertex_normals_welded(&posed.positions, &posed.triangles);

@@ -6,7 +6,7 @@ pub mod atlas;
 pub mod losses;
 pub mod stage;
 
-pub use stage::{BoothLight, TextureInput, TextureProfile, TexturedSurface, reconstruct_texture};
+pub use stage::{BoothLight, Lighting, TextureInput, TextureProfile, TexturedSurface, reconstruct_texture};
 
 use crate::body::BodyModel;
 use crate::image::LinearImage;

@@ -51,6 +51,66 @@ impl BoothLight {
     }
 }
 
+/// Where the de-lighting's light comes from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Lighting {
+    /// The photo's colours as they are: the booth's light stays in the albedo.
+    AsIs,
+    /// A light measured for the booth (the simulator knows its own).
+    Known(BoothLight),
+    /// Estimated from the photo on the reconstructed surface ([`estimate_light`]): no calibration needed.
+    Estimated,
+}
+
+/// The light that best explains the photo's trusted pixels on the surface, with one albedo per body part:
+/// luminance Y_i ≈ a_part · (ρ + (1 - ρ) · max(0, n_i · l)), searched over directions l above the horizon on the
+/// camera's side (150 of 600 on the sphere) and ambient shares ρ,
+/// each part's albedo a least-squares fit. Patterns add the same residual to every candidate, so they do not
+/// move the optimum unless they follow the normals. The scale is fixed by ambient + diffuse = 1 (a surface facing
+/// the light keeps its photo colour); the absolute brightness of the light cannot be told from the albedo's.
+pub fn estimate_light(samples: &[(Vec3, Vec3, usize)]) -> Option<BoothLight> {
+    if samples.len() < 200 {
+        return None;
+    }
+    let parts = samples.iter().map(|s| s.2).max()? + 1;
+    let luminance = |c: Vec3| 0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z;
+    let step = (samples.len() / 20_000).max(1);
+    let data: Vec<(Vec3, f32, usize)> = samples.iter().step_by(step).map(|&(c, n, p)| (n, luminance(c), p)).collect();
+    let directions = 600;
+    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+    let mut best: Option<(f64, BoothLight)> = None;
+    let (mut sy, mut ss) = (vec![0.0f64; parts], vec![0.0f64; parts]);
+    for k in 0..directions {
+        let z = 1.0 - 2.0 * (k as f32 + 0.5) / directions as f32;
+        let r = (1.0 - z * z).max(0.0).sqrt();
+        let l = Vec3::new(r * (golden * k as f32).cos(), r * (golden * k as f32).sin(), z);
+        // Booth and photo lights shine from above the horizon and from the camera's side of the person.
+        if l.y < 0.0 || l.z < 0.0 {
+            continue;
+        }
+        for share in 1..=16 {
+            let rho = share as f32 * 0.05;
+            sy.iter_mut().for_each(|v| *v = 0.0);
+            ss.iter_mut().for_each(|v| *v = 0.0);
+            for &(n, y, p) in &data {
+                let s = (rho + (1.0 - rho) * n.dot(l).max(0.0)) as f64;
+                sy[p] += y as f64 * s;
+                ss[p] += s * s;
+            }
+            let mut residual = 0.0f64;
+            for &(n, y, p) in &data {
+                let s = (rho + (1.0 - rho) * n.dot(l).max(0.0)) as f64;
+                let a = sy[p] / ss[p].max(1e-12);
+                residual += (y as f64 - a * s).powi(2);
+            }
+            if best.is_none_or(|(b, _)| residual < b) {
+                best = Some((residual, BoothLight { direction: l, ambient: rho, diffuse: 1.0 - rho }));
+            }
+        }
+    }
+    best.map(|(_, light)| light)
+}
+
 /// Every weight and schedule of the stage in one place.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TextureProfile {
@@ -151,6 +211,8 @@ impl TextureProfile {
     pub fn named(name: &str) -> Option<Self> {
         match name {
             "booth" => Some(Self::booth()),
+            // No Ψ_c: the de-lit photo and the continuation targets baked as they are (for comparison).
+            "direct" => Some(TextureProfile { name: "direct", steps: 0, ..Self::booth() }),
             "paper" => Some(Self::paper()),
             "ci" => Some(Self::ci()),
             _ => None,
@@ -170,8 +232,7 @@ pub struct TextureInput<'a> {
     /// The photo, linear RGB, and the person mask.
     pub photo: &'a LinearImage,
     pub mask: &'a PersonMask,
-    /// None: the photo's colours are taken as they are (the light stays baked in).
-    pub light: Option<BoothLight>,
+    pub lighting: Lighting,
     pub size: u32,
 }
 
@@ -182,6 +243,8 @@ pub struct TextureReport {
     pub worst_stretch: f32,
     /// Pixels of the input view under the occlusion mask, and those the mask excluded (covered, in the person).
     pub recon_pixels: usize,
+    /// The light the photo was de-lit with (None: as it is).
+    pub light: Option<BoothLight>,
     pub occluded_pixels: usize,
     /// Fraction of the surface's texels seen in the photo.
     pub seen_fraction: f32,
@@ -334,33 +397,44 @@ pub fn reconstruct_texture(
     let raster = rasterize(camera, posed, triangles);
     let m_occ = occlusion_mask(camera, posed, triangles, input.mask);
     let normals = smoothed_normals(posed, triangles, 10);
-    let delit_at = |pixel: usize, tri: u32, b: [f32; 3]| -> Vec3 {
-        let c = input.photo.pixels[pixel];
-        match input.light {
-            Some(light) => {
-                let n = (0..3).map(|k| b[k] * normals[triangles[tri as usize][k] as usize]).sum::<Vec3>();
-                light.delight(c, n.normalize_or_zero())
-            }
-            None => c,
+    let normal_at = |tri: u32, b: [f32; 3]| -> Vec3 {
+        (0..3).map(|k| b[k] * normals[triangles[tri as usize][k] as usize]).sum::<Vec3>().normalize_or_zero()
+    };
+    let trusted: Vec<usize> = (0..(w * h) as usize).filter(|&i| m_occ[i]).collect();
+    report.occluded_pixels = (0..(w * h) as usize)
+        .filter(|&i| raster.triangle[i] != NO_TRIANGLE && !m_occ[i] && input.mask.inside[i])
+        .count();
+    let main_part = |tri: u32, b: [f32; 3]| {
+        let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
+        input.part[triangles[tri as usize][k] as usize]
+    };
+    let light = match input.lighting {
+        Lighting::AsIs => None,
+        Lighting::Known(light) => Some(light),
+        Lighting::Estimated => {
+            let samples: Vec<(Vec3, Vec3, usize)> = trusted
+                .iter()
+                .map(|&i| {
+                    let (tri, b) = (raster.triangle[i], raster.barycentric[i]);
+                    (input.photo.pixels[i], normal_at(tri, b), main_part(tri, b))
+                })
+                .collect();
+            estimate_light(&samples)
         }
+    };
+    report.light = light;
+    let delight = |c: Vec3, n: Vec3| match light {
+        Some(light) => light.delight(c, n),
+        None => c,
     };
     let mut delit = vec![None; (w * h) as usize];
     let mut pixel_part = vec![usize::MAX; (w * h) as usize];
     let (mut obs_points, mut obs_colours) = (Vec::new(), Vec::new());
-    for i in 0..(w * h) as usize {
-        let tri = raster.triangle[i];
-        if tri == NO_TRIANGLE {
-            continue;
-        }
-        if !m_occ[i] {
-            report.occluded_pixels += input.mask.inside[i] as usize;
-            continue;
-        }
-        let b = raster.barycentric[i];
-        let c = delit_at(i, tri, b);
+    for &i in &trusted {
+        let (tri, b) = (raster.triangle[i], raster.barycentric[i]);
+        let c = delight(input.photo.pixels[i], normal_at(tri, b));
         delit[i] = Some(c);
-        let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
-        pixel_part[i] = input.part[triangles[tri as usize][k] as usize];
+        pixel_part[i] = main_part(tri, b);
         obs_points.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum::<Vec3>());
         obs_colours.push(c);
     }
@@ -401,11 +475,7 @@ pub fn reconstruct_texture(
         let pixel = (py as u32 * w + px as u32) as usize;
         let visible = raster.triangle[pixel] != NO_TRIANGLE && z <= raster.depth[pixel] + 0.01;
         if visible && n.dot((eye - p).normalize_or_zero()) > 0.3 && delit[pixel].is_some() {
-            let c = input.photo.sample(xy / Vec2::new(w as f32, h as f32));
-            let c = match input.light {
-                Some(light) => light.delight(c, n),
-                None => c,
-            };
+            let c = delight(input.photo.sample(xy / Vec2::new(w as f32, h as f32)), n);
             part_sum[part].0 += c;
             part_sum[part].1 += 1;
             texel_state.push(Seen::Yes(c));
@@ -472,6 +542,8 @@ pub fn reconstruct_texture(
     };
     let (mut cont_points, mut cont_colours) = (Vec::new(), Vec::new());
     let mut targets: Vec<Option<Vec3>> = Vec::with_capacity(texels.len());
+    // Per texel, its continuation target when unseen (in texel order, only the unseen ones).
+    let mut continuation = Vec::new();
     for (&(_, tri, b), s) in texels.iter().zip(&texel_state) {
         let p_bind: Vec3 = (0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum();
         let part = part_of(tri, b);
@@ -492,6 +564,7 @@ pub fn reconstruct_texture(
             },
         };
         targets.push(None);
+        continuation.push(target);
         cont_points.push(p_bind);
         cont_colours.push(target);
     }
@@ -599,12 +672,18 @@ pub fn reconstruct_texture(
         domain.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum(), &mut x);
     }
     let out = field.forward(&x);
+    // Without a single step of Ψ_c (a zero-step profile) the unseen texels keep their continuation targets.
+    let mut unseen = continuation.iter();
     let colours: Vec<(u32, Vec3)> = texels
         .iter()
         .enumerate()
         .map(|(k, &(texel, _, _))| match targets[k] {
-            Some(seen) if profile.keep_seen_texels => (texel, seen),
-            _ => (texel, Vec3::from_slice(&out[3 * k..3 * k + 3])),
+            Some(seen) if profile.keep_seen_texels || report.steps == 0 => (texel, seen),
+            Some(_) => (texel, Vec3::from_slice(&out[3 * k..3 * k + 3])),
+            None => {
+                let target = *unseen.next().expect("one target per unseen texel");
+                (texel, if report.steps == 0 { target } else { Vec3::from_slice(&out[3 * k..3 * k + 3]) })
+            }
         })
         .collect();
     let albedo = atlas.bake(&colours);
