@@ -18,8 +18,8 @@ const USAGE: &str = "usage:
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap]
                 [--texture booth|direct|paper|ci|off] [--light known|estimated|none]
-  lifelike kiosk [--config FILE] [--camera sim] [--profile booth|small] [--auto-guests N] [--dir DIR] [--summary FILE]
-                [--geometry booth|ci|off] [--controller none|hid|simulated]
+  lifelike kiosk [--config FILE] [--camera sim|v4l2|depthai] [--profile booth|small] [--auto-guests N] [--dir DIR]
+                [--summary FILE] [--geometry booth|ci|off] [--controller none|hid|simulated]
   lifelike status [--config FILE | --socket PATH]
   lifelike config --defaults | --check FILE";
 

@@ -1,7 +1,7 @@
 //! The command lines of `lifelike kiosk`, `lifelike status` and `lifelike config`.
 
 use super::api::{Body, Command};
-use super::config::{Config, ControllerKind, DEFAULTS, Geometry, Profile};
+use super::config::{CameraSource, Config, ControllerKind, DEFAULTS, Geometry, Profile};
 use super::{KioskOptions, guest::Client};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -53,9 +53,13 @@ pub fn main(command: &str, args: &[String], usage: &str) -> Result<String, Strin
         }
         _ => {
             let mut config = load(&config_file)?;
+            // The flag overrides the config's `[camera] source`; the device's own keys stay in the config.
             match camera.as_deref() {
-                None | Some("sim") => {}
-                Some(other) => return Err(format!("--camera {other}: only `sim` is built so far")),
+                None => {}
+                Some("sim") => config.camera = CameraSource::Sim,
+                Some("v4l2") => config.camera = CameraSource::V4l2,
+                Some("depthai") => config.camera = CameraSource::DepthAi,
+                Some(other) => return Err(format!("--camera {other}: expected sim, v4l2 or depthai")),
             }
             match profile.as_deref() {
                 None => {}
