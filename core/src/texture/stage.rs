@@ -509,26 +509,46 @@ pub fn reconstruct_texture(
     report.seen_fraction = seen as f32 / texels.len().max(1) as f32;
 
     // Hair: the seen colour of the top of the head; the back of the head above the ears takes it.
-    let head_texels: Vec<(Vec3, Vec3)> = texels
+    // (A-pose point, colour, normal as in the photo) of every seen head texel.
+    let head_texels: Vec<(Vec3, Vec3, Vec3)> = texels
         .iter()
         .zip(&texel_state)
         .filter_map(|(&(_, tri, b), s)| {
-            let p: Vec3 = (0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum();
+            let corners = triangles[tri as usize];
+            let p: Vec3 = (0..3).map(|k| b[k] * bind[corners[k] as usize]).sum();
+            let n: Vec3 = (0..3).map(|k| b[k] * normals[corners[k] as usize]).sum::<Vec3>().normalize_or_zero();
             match s {
-                Seen::Yes(c) if is_head(input.body, part_of(tri, b)) => Some((p, *c)),
+                Seen::Yes(c) if is_head(input.body, part_of(tri, b)) => Some((p, *c, n)),
                 _ => None,
             }
         })
         .collect();
     let head_span =
-        head_texels.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), (p, _)| (lo.min(p.y), hi.max(p.y)));
-    let hair = {
-        let top: Vec<Vec3> = head_texels
-            .iter()
-            .filter(|(p, _)| p.y > head_span.1 - 0.25 * (head_span.1 - head_span.0))
-            .map(|(_, c)| *c)
-            .collect();
-        (!top.is_empty()).then(|| top.iter().sum::<Vec3>() / top.len() as f32)
+        head_texels.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), (p, _, _)| (lo.min(p.y), hi.max(p.y)));
+    // Hair: the median colour of the crown (the head's surface facing up), which is hair on nearly everyone; a
+    // mean would mix in the forehead's skin. Without a crown in view, the top quarter of the seen head.
+    let median = |mut colours: Vec<Vec3>| -> Option<Vec3> {
+        if colours.is_empty() {
+            return None;
+        }
+        let mid = colours.len() / 2;
+        let mut channel = |c: usize| {
+            colours.select_nth_unstable_by(mid, |a, b| a[c].total_cmp(&b[c]));
+            colours[mid][c]
+        };
+        Some(Vec3::new(channel(0), channel(1), channel(2)))
+    };
+    let crown: Vec<Vec3> = head_texels.iter().filter(|(_, _, n)| n.y > 0.6).map(|(_, c, _)| *c).collect();
+    let hair = if crown.len() >= 20 {
+        median(crown)
+    } else {
+        median(
+            head_texels
+                .iter()
+                .filter(|(p, _, _)| p.y > head_span.1 - 0.25 * (head_span.1 - head_span.0))
+                .map(|(_, c, _)| *c)
+                .collect(),
+        )
     };
     let part_mean = |mut bone: usize| loop {
         let (sum, count) = part_sum[bone];
@@ -581,7 +601,7 @@ pub fn reconstruct_texture(
     let centre = bind.iter().sum::<Vec3>() / bind.len() as f32;
     let height =
         bind.iter().fold(f32::NEG_INFINITY, |a, p| a.max(p.y)) - bind.iter().fold(f32::INFINITY, |a, p| a.min(p.y));
-    let head = head_texels.iter().map(|(p, _)| *p).sum::<Vec3>() / head_texels.len().max(1) as f32;
+    let head = head_texels.iter().map(|(p, _, _)| *p).sum::<Vec3>() / head_texels.len().max(1) as f32;
     let mut sampler =
         CameraSampler::new(centre, if head_texels.is_empty() { centre } else { head }, height, profile.view_size, seed);
     let cd_colours: Vec<Vec3> = (0..profile.cd_photo_colours.min(obs_colours.len()))
