@@ -60,6 +60,22 @@ pub fn vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
     normals.into_iter().map(|n| n.try_normalize().unwrap_or(Vec3::Y)).collect()
 }
 
+/// Vertex normals averaged with their edge neighbours' `passes` times: what the normal of a bumpy reconstructed
+/// surface is at the scale of a few edges (shading and chart labels would otherwise follow every bump).
+pub fn smoothed_vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]], passes: usize) -> Vec<Vec3> {
+    let mut n = vertex_normals(positions, triangles);
+    let edges = crate::topology::EdgeTable::of(triangles).edges;
+    for _ in 0..passes {
+        let mut sum = n.clone();
+        for &[a, b] in &edges {
+            sum[a as usize] += n[b as usize];
+            sum[b as usize] += n[a as usize];
+        }
+        n = sum.iter().map(|s| s.normalize_or_zero()).collect();
+    }
+    n
+}
+
 /// Vertex normals of a seam-split mesh: vertices at the same position share one normal, so seams do not show.
 pub fn vertex_normals_welded(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
     let mut order: Vec<u32> = (0..positions.len() as u32).collect();

@@ -54,16 +54,7 @@ fn project(axis: usize, p: Vec3) -> Vec2 {
 pub fn build_atlas(positions: &[Vec3], triangles: &[[u32; 3]], size: u32) -> Atlas {
     // Labels follow the surface's smoothed normals: the decimated surface of the geometry stage has slivers and
     // bumps whose own normals would make one-triangle charts.
-    let mut vertex_normals = crate::mesh::vertex_normals(positions, triangles);
-    let edges = EdgeTable::of(triangles).edges;
-    for _ in 0..LABEL_SMOOTHING {
-        let mut sum = vertex_normals.clone();
-        for &[a, b] in &edges {
-            sum[a as usize] += vertex_normals[b as usize];
-            sum[b as usize] += vertex_normals[a as usize];
-        }
-        vertex_normals = sum.iter().map(|n| n.normalize_or_zero()).collect();
-    }
+    let vertex_normals = crate::mesh::smoothed_vertex_normals(positions, triangles, LABEL_SMOOTHING);
     let normals: Vec<Vec3> = triangles
         .iter()
         .map(|t| t.iter().map(|&v| vertex_normals[v as usize]).sum::<Vec3>().normalize_or_zero())

@@ -313,20 +313,6 @@ pub fn l_continue(predicted: &[Vec3], target: &[Vec3]) -> (f32, Vec<Vec3>) {
     l_recon(predicted, target)
 }
 
-fn smoothed_normals(positions: &[Vec3], triangles: &[[u32; 3]], passes: usize) -> Vec<Vec3> {
-    let mut n = crate::mesh::vertex_normals(positions, triangles);
-    let edges = crate::topology::EdgeTable::of(triangles).edges;
-    for _ in 0..passes {
-        let mut sum = n.clone();
-        for &[a, b] in &edges {
-            sum[a as usize] += n[b as usize];
-            sum[b as usize] += n[a as usize];
-        }
-        n = sum.iter().map(|s| s.normalize_or_zero()).collect();
-    }
-    n
-}
-
 /// Points of M_A into Ψ_c's unit cube.
 struct Domain {
     lo: Vec3,
@@ -396,7 +382,7 @@ pub fn reconstruct_texture(
     let t = Instant::now();
     let raster = rasterize(camera, posed, triangles);
     let m_occ = occlusion_mask(camera, posed, triangles, input.mask);
-    let normals = smoothed_normals(posed, triangles, 10);
+    let normals = crate::mesh::smoothed_vertex_normals(posed, triangles, 10);
     let normal_at = |tri: u32, b: [f32; 3]| -> Vec3 {
         (0..3).map(|k| b[k] * normals[triangles[tri as usize][k] as usize]).sum::<Vec3>().normalize_or_zero()
     };
