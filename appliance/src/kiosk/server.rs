@@ -6,7 +6,7 @@
 use super::Input;
 use super::api::{MAX_LINE, parse_request};
 use std::io::{BufRead, BufReader, Read, Write};
-use std::os::unix::fs::PermissionsExt;
+use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::Sender;
@@ -46,18 +46,35 @@ impl Server {
             }
             std::fs::remove_file(path).map_err(|e| format!("stale socket {}: {e}", path.display()))?;
         }
-        let listener = UnixListener::bind(path).map_err(|e| format!("socket {}: {e}", path.display()))?;
-        if let Some(g) = group {
-            let gid = group_id(g)?;
-            use std::os::unix::ffi::OsStrExt;
-            let c = std::ffi::CString::new(path.as_os_str().as_bytes()).map_err(|e| e.to_string())?;
-            // SAFETY: a valid path; -1 keeps the owner.
-            if unsafe { libc::chown(c.as_ptr(), u32::MAX, gid) } != 0 {
-                return Err(format!("socket {}: chgrp {g}: {}", path.display(), std::io::Error::last_os_error()));
+        // Bound inside a private (0700) folder beside it and renamed into place once its group and mode are set:
+        // no client may reach the socket while it still has the umask's mode (open to everyone).
+        let private = path.with_file_name(format!(".kiosk-socket-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&private);
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&private)
+            .map_err(|e| format!("socket folder {}: {e}", private.display()))?;
+        let staging = private.join("socket");
+        let listener = UnixListener::bind(&staging).map_err(|e| {
+            let _ = std::fs::remove_dir_all(&private);
+            format!("socket {}: {e}", path.display())
+        })?;
+        let prepared = (|| {
+            if let Some(g) = group {
+                let gid = group_id(g)?;
+                use std::os::unix::ffi::OsStrExt;
+                let c = std::ffi::CString::new(staging.as_os_str().as_bytes()).map_err(|e| e.to_string())?;
+                // SAFETY: a valid path; -1 keeps the owner.
+                if unsafe { libc::chown(c.as_ptr(), u32::MAX, gid) } != 0 {
+                    return Err(format!("socket {}: chgrp {g}: {}", path.display(), std::io::Error::last_os_error()));
+                }
             }
-        }
-        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
-            .map_err(|e| format!("socket {}: {e}", path.display()))?;
+            std::fs::set_permissions(&staging, std::fs::Permissions::from_mode(0o660))
+                .map_err(|e| format!("socket {}: {e}", path.display()))?;
+            std::fs::rename(&staging, path).map_err(|e| format!("socket {}: {e}", path.display()))
+        })();
+        let _ = std::fs::remove_dir_all(&private);
+        prepared?;
         std::thread::Builder::new()
             .name("kiosk-accept".into())
             .spawn(move || {
