@@ -82,7 +82,7 @@ fn demo(root: &Path, extra: &[String]) -> Result<()> {
 /// Runs the `lifelike` command (release build) with the tools' environment.
 fn lifelike(root: &Path, args: &[String]) -> Result<()> {
     let tools = setup::ensure_tools(root)?;
-    let mut cargo_args = vec!["run", "--release", "--quiet", "-p", "lifelike-appliance", "--"];
+    let mut cargo_args = vec!["run", "--release", "--quiet", "-p", "lifelike-appliance", "--bin", "lifelike", "--"];
     cargo_args.extend(args.iter().map(String::as_str));
     cargo(root, &tools, &cargo_args)
 }
