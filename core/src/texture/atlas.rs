@@ -143,7 +143,15 @@ pub fn build_atlas(positions: &[Vec3], triangles: &[[u32; 3]], size: u32) -> Atl
             hi[c] = hi[c].max(*q);
         }
     }
-    let extent: Vec<Vec2> = (0..n).map(|c| (hi[c] - lo[c]).max(Vec2::ZERO)).collect();
+    // Charts lie with their longer side along the shelves (a transpose: a mirror image in UV space, which a
+    // colour texture does not mind), so the shelves are as low as they can be.
+    let transposed: Vec<bool> = (0..n).map(|c| hi[c].y - lo[c].y > hi[c].x - lo[c].x).collect();
+    let extent: Vec<Vec2> = (0..n)
+        .map(|c| {
+            let e = (hi[c] - lo[c]).max(Vec2::ZERO);
+            if transposed[c] { Vec2::new(e.y, e.x) } else { e }
+        })
+        .collect();
 
     // The largest scale at which the shelf packing fits.
     let (mut low, mut high) = (1.0f32, 1.0e5f32);
@@ -167,7 +175,11 @@ pub fn build_atlas(positions: &[Vec3], triangles: &[[u32; 3]], size: u32) -> Atl
         .enumerate()
         .map(|(t, p)| {
             let c = chart[t] as usize;
-            p.map(|q| (origins[c] + (q - lo[c]) * scale) / size as f32)
+            p.map(|q| {
+                let local = q - lo[c];
+                let local = if transposed[c] { Vec2::new(local.y, local.x) } else { local };
+                (origins[c] + local * scale) / size as f32
+            })
         })
         .collect();
     Atlas { size, corner_uv, chart_of_triangle: chart, charts: n, texels_per_metre: scale }
