@@ -126,9 +126,9 @@ pub fn build_atlas(positions: &[Vec3], triangles: &[[u32; 3]], size: u32) -> Atl
 
     // Charts that fill little of their box (an A-pose front: arms out to the sides) are cut across their longer
     // side at the median, so the shelf packing wastes less of the texture.
-    let (chart, charts) = split_loose_charts(positions, triangles, chart, &mut chart_axis);
+    let chart = split_loose_charts(positions, triangles, chart, &mut chart_axis);
     // Chart extents in metres.
-    let n = charts as usize;
+    let n = chart_axis.len();
     let mut lo = vec![Vec2::splat(f32::INFINITY); n];
     let mut hi = vec![Vec2::splat(f32::NEG_INFINITY); n];
     let projected: Vec<[Vec2; 3]> = triangles
@@ -248,7 +248,7 @@ fn split_loose_charts(
     triangles: &[[u32; 3]],
     mut chart: Vec<u32>,
     chart_axis: &mut Vec<usize>,
-) -> (Vec<u32>, u32) {
+) -> Vec<u32> {
     for _ in 0..4 {
         let n = chart_axis.len();
         let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
@@ -295,8 +295,7 @@ fn split_loose_charts(
             break;
         }
     }
-    let charts = chart_axis.len() as u32;
-    (chart, charts)
+    chart
 }
 
 /// Shelf packing of the charts' boxes at `scale` texels per metre: tallest first, left to right, a new shelf when

@@ -20,7 +20,7 @@ use crate::field::network::{Field, FieldConfig, Tape};
 use crate::guidance::{CameraSampler, Guidance};
 use crate::image::LinearImage;
 use crate::matte::{PersonMask, distance_to};
-use crate::render::raster::{NO_TRIANGLE, rasterize};
+use crate::render::raster::{NO_TRIANGLE, Rasterized, rasterize};
 use crate::rng::SplitMix64;
 use glam::{Vec2, Vec3};
 use std::time::{Duration, Instant};
@@ -266,8 +266,18 @@ pub struct TexturedSurface {
 /// surface — where a small misalignment of the geometry paints one part with another's colour (the paper's
 /// "self-occluded areas").
 pub fn occlusion_mask(camera: &Camera, posed: &[Vec3], triangles: &[[u32; 3]], mask: &PersonMask) -> Vec<bool> {
+    occlusion_mask_of(&rasterize(camera, posed, triangles), camera, posed, triangles, mask)
+}
+
+/// [`occlusion_mask`] of a surface already rasterized in `camera`.
+fn occlusion_mask_of(
+    raster: &Rasterized,
+    camera: &Camera,
+    posed: &[Vec3],
+    triangles: &[[u32; 3]],
+    mask: &PersonMask,
+) -> Vec<bool> {
     let (w, h) = (camera.width, camera.height);
-    let raster = rasterize(camera, posed, triangles);
     let background: Vec<bool> = mask.inside.iter().map(|&m| !m).collect();
     let inside_depth = distance_to(&background, w, h);
     // Depth jumps of more than 4 cm between neighbouring pixels mark occlusion boundaries.
@@ -381,16 +391,19 @@ pub fn reconstruct_texture(
     // The input view: which pixels pull (m_occ), their points on M_A and their de-lit colours.
     let t = Instant::now();
     let raster = rasterize(camera, posed, triangles);
-    let m_occ = occlusion_mask(camera, posed, triangles, input.mask);
+    let m_occ = occlusion_mask_of(&raster, camera, posed, triangles, input.mask);
     let normals = crate::mesh::smoothed_vertex_normals(posed, triangles, 10);
-    let normal_at = |tri: u32, b: [f32; 3]| -> Vec3 {
-        (0..3).map(|k| b[k] * normals[triangles[tri as usize][k] as usize]).sum::<Vec3>().normalize_or_zero()
+    // A per-vertex value at barycentrics `b` of triangle `tri`.
+    let at = |values: &[Vec3], tri: u32, b: [f32; 3]| -> Vec3 {
+        (0..3).map(|k| b[k] * values[triangles[tri as usize][k] as usize]).sum()
     };
+    let normal_at = |tri: u32, b: [f32; 3]| at(&normals, tri, b).normalize_or_zero();
     let trusted: Vec<usize> = (0..(w * h) as usize).filter(|&i| m_occ[i]).collect();
     report.occluded_pixels = (0..(w * h) as usize)
         .filter(|&i| raster.triangle[i] != NO_TRIANGLE && !m_occ[i] && input.mask.inside[i])
         .count();
-    let main_part = |tri: u32, b: [f32; 3]| {
+    // The part of the corner nearest to the point, so part borders follow the mesh's edges.
+    let part_of = |tri: u32, b: [f32; 3]| {
         let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
         input.part[triangles[tri as usize][k] as usize]
     };
@@ -402,7 +415,7 @@ pub fn reconstruct_texture(
                 .iter()
                 .map(|&i| {
                     let (tri, b) = (raster.triangle[i], raster.barycentric[i]);
-                    (input.photo.pixels[i], normal_at(tri, b), main_part(tri, b))
+                    (input.photo.pixels[i], normal_at(tri, b), part_of(tri, b))
                 })
                 .collect();
             estimate_light(&samples)
@@ -420,8 +433,8 @@ pub fn reconstruct_texture(
         let (tri, b) = (raster.triangle[i], raster.barycentric[i]);
         let c = delight(input.photo.pixels[i], normal_at(tri, b));
         delit[i] = Some(c);
-        pixel_part[i] = main_part(tri, b);
-        obs_points.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum::<Vec3>());
+        pixel_part[i] = part_of(tri, b);
+        obs_points.push(at(bind, tri, b));
         obs_colours.push(c);
     }
     report.recon_pixels = obs_points.len();
@@ -434,11 +447,8 @@ pub fn reconstruct_texture(
 
     // Texels: their points in both poses, part, and whether the photo sees them.
     let texels = atlas.texels();
+    let texel_bind: Vec<Vec3> = texels.iter().map(|&(_, tri, b)| at(bind, tri, b)).collect();
     let eye = camera.eye();
-    let part_of = |tri: u32, b: [f32; 3]| {
-        let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
-        input.part[triangles[tri as usize][k] as usize]
-    };
     #[derive(Clone, Copy)]
     enum Seen {
         Yes(Vec3),
@@ -448,10 +458,7 @@ pub fn reconstruct_texture(
     let mut texel_state = Vec::with_capacity(texels.len());
     let mut part_sum = vec![(Vec3::ZERO, 0u32); input.body.bones.len()];
     for &(_, tri, b) in &texels {
-        let corners = triangles[tri as usize];
-        let p: Vec3 = (0..3).map(|k| b[k] * posed[corners[k] as usize]).sum();
-        let n: Vec3 = (0..3).map(|k| b[k] * normals[corners[k] as usize]).sum::<Vec3>().normalize_or_zero();
-        let part = part_of(tri, b);
+        let (p, n, part) = (at(posed, tri, b), normal_at(tri, b), part_of(tri, b));
         let (xy, z) = camera.project(p);
         let (px, py) = (xy.x.floor() as i64, xy.y.floor() as i64);
         if z <= 0.0 || px < 0 || py < 0 || px >= w as i64 || py >= h as i64 {
@@ -494,19 +501,14 @@ pub fn reconstruct_texture(
     let seen = texel_state.iter().filter(|s| matches!(s, Seen::Yes(_))).count();
     report.seen_fraction = seen as f32 / texels.len().max(1) as f32;
 
-    // Hair: the seen colour of the top of the head; the back of the head above the ears takes it.
     // (A-pose point, colour, normal as in the photo) of every seen head texel.
     let head_texels: Vec<(Vec3, Vec3, Vec3)> = texels
         .iter()
         .zip(&texel_state)
-        .filter_map(|(&(_, tri, b), s)| {
-            let corners = triangles[tri as usize];
-            let p: Vec3 = (0..3).map(|k| b[k] * bind[corners[k] as usize]).sum();
-            let n: Vec3 = (0..3).map(|k| b[k] * normals[corners[k] as usize]).sum::<Vec3>().normalize_or_zero();
-            match s {
-                Seen::Yes(c) if is_head(input.body, part_of(tri, b)) => Some((p, *c, n)),
-                _ => None,
-            }
+        .zip(&texel_bind)
+        .filter_map(|((&(_, tri, b), s), &p)| match s {
+            Seen::Yes(c) if is_head(input.body, part_of(tri, b)) => Some((p, *c, normal_at(tri, b))),
+            _ => None,
         })
         .collect();
     let head_span =
@@ -536,6 +538,7 @@ pub fn reconstruct_texture(
                 .collect(),
         )
     };
+    let mean_colour = obs_colours.iter().sum::<Vec3>() / obs_colours.len() as f32;
     let part_mean = |mut bone: usize| loop {
         let (sum, count) = part_sum[bone];
         if count > 0 {
@@ -543,15 +546,13 @@ pub fn reconstruct_texture(
         }
         match input.body.bones[bone].parent {
             Some(p) => bone = p,
-            None => break obs_colours.iter().sum::<Vec3>() / obs_colours.len() as f32,
+            None => break mean_colour,
         }
     };
     let (mut cont_points, mut cont_colours) = (Vec::new(), Vec::new());
+    // Per texel its seen colour; the unseen ones' points and targets in texel order.
     let mut targets: Vec<Option<Vec3>> = Vec::with_capacity(texels.len());
-    // Per texel, its continuation target when unseen (in texel order, only the unseen ones).
-    let mut continuation = Vec::new();
-    for (&(_, tri, b), s) in texels.iter().zip(&texel_state) {
-        let p_bind: Vec3 = (0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum();
+    for ((&(_, tri, b), s), &p_bind) in texels.iter().zip(&texel_state).zip(&texel_bind) {
         let part = part_of(tri, b);
         let target = match *s {
             Seen::Yes(c) => {
@@ -570,7 +571,6 @@ pub fn reconstruct_texture(
             },
         };
         targets.push(None);
-        continuation.push(target);
         cont_points.push(p_bind);
         cont_colours.push(target);
     }
@@ -593,15 +593,12 @@ pub fn reconstruct_texture(
     let cd_colours: Vec<Vec3> = (0..profile.cd_photo_colours.min(obs_colours.len()))
         .map(|_| obs_colours[(rng.next_u64() % obs_colours.len() as u64) as usize])
         .collect();
-    let posed_domain_points = |view_mesh_posed: bool, camera: &Camera| -> Vec<Vec3> {
-        let mesh = if view_mesh_posed { posed } else { bind };
-        let r = rasterize(camera, mesh, triangles);
-        r.triangle
-            .iter()
-            .zip(&r.barycentric)
-            .filter(|(t, _)| **t != NO_TRIANGLE)
-            .map(|(&t, b)| (0..3).map(|k| b[k] * bind[triangles[t as usize][k] as usize]).sum())
-            .collect()
+    // A sampled view of M_in (`posed_view`) or M_A: its foreground pixels and their points on M_A.
+    let view_points = |posed_view: bool, camera: &Camera| -> (Vec<usize>, Vec<Vec3>) {
+        let r = rasterize(camera, if posed_view { posed } else { bind }, triangles);
+        let fg: Vec<usize> = (0..r.triangle.len()).filter(|&i| r.triangle[i] != NO_TRIANGLE).collect();
+        let points = fg.iter().map(|&i| at(bind, r.triangle[i], r.barycentric[i])).collect();
+        (fg, points)
     };
     let mut x = Vec::new();
     for step in 0..profile.steps {
@@ -638,7 +635,7 @@ pub fn reconstruct_texture(
         let cd_on = step + profile.steps_cd >= profile.steps && profile.lambda_cd > 0.0;
         if cd_on || guidance.is_active() {
             let view = sampler.sample();
-            let points = posed_domain_points(step % 2 == 0, &view.camera);
+            let (fg, points) = view_points(step % 2 == 0, &view.camera);
             x.clear();
             for &p in &points {
                 domain.push(p, &mut x);
@@ -652,10 +649,8 @@ pub fn reconstruct_texture(
             }
             if guidance.is_active() && profile.lambda_sds > 0.0 {
                 // The guidance sees the whole view image; only the foreground's gradient reaches Ψ_c.
-                let r = rasterize(&view.camera, if step % 2 == 0 { posed } else { bind }, triangles);
                 field.forward_train(&x, &mut tape);
                 let mut image = vec![0.0f32; (view.camera.width * view.camera.height * 3) as usize];
-                let fg: Vec<usize> = (0..r.triangle.len()).filter(|&i| r.triangle[i] != NO_TRIANGLE).collect();
                 for (k, &i) in fg.iter().enumerate() {
                     image[3 * i..3 * i + 3].copy_from_slice(&tape.out[3 * k..3 * k + 3]);
                 }
@@ -674,12 +669,12 @@ pub fn reconstruct_texture(
     // Bake.
     let t = Instant::now();
     let mut x = Vec::with_capacity(texels.len() * 3);
-    for &(_, tri, b) in &texels {
-        domain.push((0..3).map(|k| b[k] * bind[triangles[tri as usize][k] as usize]).sum(), &mut x);
+    for &p in &texel_bind {
+        domain.push(p, &mut x);
     }
     let out = field.forward(&x);
     // Without a single step of Ψ_c (a zero-step profile) the unseen texels keep their continuation targets.
-    let mut unseen = continuation.iter();
+    let mut unseen = cont_colours.iter();
     let colours: Vec<(u32, Vec3)> = texels
         .iter()
         .enumerate()
