@@ -22,6 +22,9 @@ commands:
                        the avatar from any photo of a person (no clean plate: segmentation alone)
   eval [--set ci|dev] [--subject FILE.glb] [--profile booth|small] [--camera webcam|oak]
                        score reconstructions of subjects with ground truth (writes out/eval/<set>-<profile>/)
+  kiosk [--profile small|booth] [--landscape]
+                       the kiosk daemon on the simulated camera (stick: out/kiosk-desk/stick/) plus the touchscreen
+                       UI in a window: walk through a visit on a desktop
   setup                only install the tools (Debian packages, onnxruntime, glTF-Validator, DepthAI venv)
   install --root DIR [--debug]
                        build (release, or --debug) and lay out the booth under DIR as a package would:
@@ -42,6 +45,7 @@ fn main() -> ExitCode {
             }
         }),
         Some("install") => install(&root, &args[1..]),
+        Some("kiosk") => kiosk(&root, &args[1..]),
         Some("body-asset") => body_asset::run(&root, args.get(1).map(String::as_str) == Some("--check")),
         _ => {
             eprintln!("{USAGE}");
@@ -202,4 +206,42 @@ fn bench(root: &Path, extra: &[String]) -> Result<()> {
     let mut args = vec!["bench", "--workspace"];
     args.extend(extra.iter().map(String::as_str));
     cargo(root, &tools, &args)
+}
+
+/// `cargo xtask kiosk`: the daemon (`lifelike kiosk --camera sim`) in a sandbox folder and the UI in a window on
+/// its socket; the daemon stops when the window closes.
+fn kiosk(root: &Path, args: &[String]) -> Result<()> {
+    let mut profile = "small".to_string();
+    let mut size = "540x960";
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--profile" => profile = it.next().cloned().ok_or("--profile needs small or booth")?,
+            "--landscape" => size = "960x540",
+            other => return Err(format!("kiosk: unknown argument {other}\n{USAGE}")),
+        }
+    }
+    let tools = setup::ensure_tools(root)?;
+    cargo(root, &tools, &["build", "--release", "-p", "lifelike-appliance", "--bin", "lifelike", "-p", "lifelike-ui"])?;
+    if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
+        eprintln!("xtask kiosk: no DISPLAY; on a headless machine run `xvfb-run -a cargo xtask kiosk`");
+    }
+    let dir = root.join("out").join("kiosk-desk");
+    std::fs::create_dir_all(dir.join("stick")).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let bin = root.join("target").join("release");
+    let mut daemon = Command::new(bin.join("lifelike"))
+        .args(["kiosk", "--camera", "sim", "--profile", &profile, "--dir"])
+        .arg(&dir)
+        .envs(tools.child_env())
+        .spawn()
+        .map_err(|e| format!("cannot start the kiosk daemon: {e}"))?;
+    println!("xtask kiosk: daemon started; avatars go to {}", dir.join("stick").display());
+    let ui = Command::new(bin.join("lifelike-ui")).args(["--dir"]).arg(&dir).args(["--size", size]).status();
+    let _ = daemon.kill();
+    let _ = daemon.wait();
+    match ui {
+        Ok(s) if s.success() => Ok(()),
+        Ok(s) => Err(format!("lifelike-ui exited with {s}")),
+        Err(e) => Err(format!("cannot start lifelike-ui: {e}")),
+    }
 }

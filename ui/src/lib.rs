@@ -1,0 +1,13 @@
+//! The booth's touchscreen front end: a separate process from the kiosk daemon, talking to it over the daemon's
+//! local API (`lifelike_appliance::kiosk::api`), so a UI crash never loses a capture. One screen per daemon
+//! state ([`app`]), the daemon's client with reconnection ([`client`]), the avatar preview drawn by the
+//! project's CPU rasterizer ([`avatar`]), every string in one table ([`strings`]), settings ([`config`]).
+
+pub mod app;
+pub mod avatar;
+pub mod client;
+pub mod config;
+pub mod strings;
+
+pub use app::{App, BoothUi};
+pub use config::UiConfig;
