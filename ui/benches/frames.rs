@@ -57,6 +57,8 @@ fn main() {
             b.clip = Some("wave");
             bench_screen(&format!("3D preview, render scale {scale}, {name}"), size, b, false);
         }
+        // The fixed cost of a frame through kittest's wgpu path: the "one moment" screen (a spinner, two lines).
+        bench_screen(&format!("one moment (baseline), {name}"), size, BoothUi::new(UiConfig::default(), None), true);
         let mut b = BoothUi::new(UiConfig::default(), None);
         let g = PoseGuide { person_found: true, feet_in_frame: false, arms_in_a_pose: true, distance: Distance::Good };
         b.set_state(Some(1), State::LivePreview { guide: Some(g) }, None);

@@ -454,13 +454,10 @@ impl BoothUi {
         y += l.s * 0.025;
         if let Some(g) = guide {
             let checks = [
-                (Text::LiveStepIn, g.person_found),
-                (Text::LiveFeet, g.feet_in_frame),
-                (Text::LiveArms, g.arms_in_a_pose),
-                (
-                    if g.distance == Distance::TooClose { Text::LiveTooClose } else { Text::LiveTooFar },
-                    g.distance == Distance::Good,
-                ),
+                (Text::CheckPerson, g.person_found),
+                (Text::CheckFeet, g.feet_in_frame),
+                (Text::CheckArms, g.arms_in_a_pose),
+                (Text::CheckDistance, g.distance == Distance::Good),
             ];
             for (t, ok) in checks {
                 let s = l.small();
@@ -527,7 +524,7 @@ impl BoothUi {
         y += l.wrapped_centred(p, pos2(x, y), &stage_text, l.body(), MUTED, r.width());
         y += l.s * 0.05;
         // Something to look at: a ring of dots chasing each other (cheap: the reconstruction needs the CPU).
-        let ring_r = l.s * 0.12;
+        let ring_r = if l.portrait { l.s * 0.12 } else { l.s * 0.07 };
         let centre = pos2(x, y + ring_r);
         for k in 0..12 {
             let a = k as f32 / 12.0 * std::f32::consts::TAU + (now * 2.0) as f32;
@@ -561,9 +558,10 @@ impl BoothUi {
         y += l.s * 0.06;
         let tips = [Text::ProcessingTip1, Text::ProcessingTip2, Text::ProcessingTip3];
         let tip = tips[((now / 7.0) as usize) % tips.len()];
-        let card = Rect::from_min_size(pos2(r.left(), y), vec2(r.width(), l.s * 0.2));
+        let card_h = l.s * if l.portrait { 0.2 } else { 0.14 };
+        let card = Rect::from_min_size(pos2(r.left(), y.min(r.bottom() - card_h)), vec2(r.width(), card_h));
         p.rect_filled(card, CornerRadius::same(16), PANEL);
-        l.wrapped_centred(p, pos2(x, card.top() + l.s * 0.04), self.t(tip), l.body(), INK, card.width() * 0.9);
+        l.wrapped_centred(p, pos2(x, card.top() + l.s * 0.03), self.t(tip), l.body(), INK, card.width() * 0.9);
     }
 
     fn preview(&mut self, ui: &mut egui::Ui, l: &Layout, now: f64) {

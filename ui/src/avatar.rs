@@ -344,21 +344,15 @@ pub fn render(model: &AvatarModel, view: &View, width: u32, height: u32, backgro
 }
 
 /// A small avatar made from the project's body model, for the attract loop and the tests: the average body
-/// in a plain colour, exported to GLB by the core's exporter and read back like a guest's file.
+/// in one plain colour, exported to GLB by the core's exporter and read back like a guest's file.
 pub fn sample_glb() -> Result<Vec<u8>, String> {
     use lifelike_core::avatar::Avatar;
     use lifelike_core::body::{BodyModel, ShapeParams};
     use lifelike_core::image::LinearImage;
     let model = BodyModel::load_default().map_err(|e| e.to_string())?;
     let avatar = Avatar::from_shape(&model, &ShapeParams::default(), |_| {
-        let mut img = LinearImage::new(64, 64, Vec3::new(0.35, 0.45, 0.62));
-        // Two colours, so the turn is visible: the upper half of the atlas warmer.
-        for y in 0..32 {
-            for x in 0..64 {
-                img.pixels[y * 64 + x] = Vec3::new(0.62, 0.42, 0.30);
-            }
-        }
-        img
+        // A plain mannequin grey-blue: the attract figure is nobody in particular.
+        LinearImage::new(8, 8, Vec3::new(0.30, 0.36, 0.48))
     });
     avatar.to_glb("lifelike attract").map_err(|e| e.to_string())
 }
