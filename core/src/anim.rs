@@ -1,5 +1,7 @@
 //! Animation clips for the avatar, authored procedurally on the body's own skeleton so that they fit every shape:
-//! idle (breathing and sway), wave, and an in-place walk cycle. Each clip loops: its last frame equals its first.
+//! idle (breathing and sway), wave, an in-place walk cycle and the same walk moving forward. Each clip loops: its
+//! last frame equals its first (the forward walk's except for the distance it has walked, as root-motion clips do).
+//! Periods are whole multiples of 1/6 s, so every clip has a whole number of frames at 24 and at 30 frames/s.
 
 use crate::body::{Pose, Skeleton};
 use glam::{Quat, Vec3};
@@ -18,6 +20,8 @@ pub const FRAMES_PER_SECOND: f32 = 30.0;
 impl Clip {
     /// Samples `pose_at(phase)` (phase in [0, 1)) over one period at [`FRAMES_PER_SECOND`].
     pub fn sample(name: &str, period_s: f32, pose_at: impl Fn(f32) -> Pose) -> Clip {
+        // Players step at 24 or 30 frames/s: a period of whole sixths of a second ends on a frame in both.
+        debug_assert!(((period_s * 6.0) - (period_s * 6.0).round()).abs() < 1e-4, "{name}: period {period_s} s");
         let frames = (period_s * FRAMES_PER_SECOND).round().max(2.0) as usize;
         let times: Vec<f32> = (0..=frames).map(|f| f as f32 * period_s / frames as f32).collect();
         let poses = (0..=frames).map(|f| pose_at((f % frames) as f32 / frames as f32)).collect();
@@ -29,9 +33,14 @@ impl Clip {
     }
 }
 
-/// The three clips every avatar carries.
+/// The names of the clips every avatar carries, in their order in the file.
+pub const STANDARD_CLIPS: [&str; 4] = ["idle", "wave", "walk", "walk_forward"];
+
+/// The clips every avatar carries (see [`STANDARD_CLIPS`]).
 pub fn standard_clips(skeleton: &Skeleton) -> Vec<Clip> {
-    vec![idle(skeleton), wave(skeleton), walk(skeleton)]
+    let walk = walk(skeleton);
+    let forward = walk_forward(skeleton, &walk);
+    vec![idle(skeleton), wave(skeleton), walk, forward]
 }
 
 /// Helper binding bone names once; missing bones (another rig) are skipped rather than panicking.
@@ -56,6 +65,21 @@ impl Rig<'_> {
         }
     }
 
+    /// Bends every finger of one hand by `angle` at each of its three joints (the thumb by half). Each finger
+    /// bends about the axis of its own slight bend in the bind pose (MakeHuman's hands rest a little curled), so
+    /// the fingers close towards the palm whatever the bone rolls are.
+    fn curl_fingers(&self, pose: &mut Pose, side: &str, angle: f32) {
+        for (finger, share) in [("Thumb", 0.5f32), ("Index", 1.0), ("Middle", 1.0), ("Ring", 1.0), ("Pinky", 1.0)] {
+            let Some(chain) = finger_chain(self.skeleton, side, finger) else { continue };
+            let Some(axis) = finger_curl_axis(self.skeleton, chain) else { continue };
+            for b in chain {
+                let rest = Quat::from_mat3a(&self.skeleton.bones[b].rest_world.matrix3).normalize();
+                let local_axis = rest.inverse() * axis;
+                pose.rotations[b] = (pose.rotations[b] * Quat::from_axis_angle(local_axis, angle * share)).normalize();
+            }
+        }
+    }
+
     /// Arms hanging relaxed at the sides, elbows slightly bent: the base of idle and walk.
     fn relaxed_arms(&self, pose: &mut Pose) {
         for (side, sign) in [("Left", 1.0f32), ("Right", -1.0)] {
@@ -68,6 +92,22 @@ impl Rig<'_> {
 
 fn deg(d: f32) -> f32 {
     d.to_radians()
+}
+
+/// The three bones of one finger (`side` "Left" or "Right", `finger` "Thumb", "Index", "Middle", "Ring", "Pinky").
+pub fn finger_chain(skeleton: &Skeleton, side: &str, finger: &str) -> Option<[usize; 3]> {
+    let bone = |k: usize| crate::body::bone_named(skeleton, &format!("{side}Hand{finger}{k}"));
+    Some([bone(1)?, bone(2)?, bone(3)?])
+}
+
+/// The world axis about which a finger closes: the normal of the plane its first and last bone span in the bind
+/// pose, oriented so that a positive rotation bends it further. None for a finger straight in the bind pose.
+pub fn finger_curl_axis(skeleton: &Skeleton, chain: [usize; 3]) -> Option<Vec3> {
+    let dir = |b: usize| skeleton.bones[b].tail - skeleton.bones[b].head;
+    let (first, last) = (dir(chain[0]), dir(chain[2]));
+    let normal = first.cross(last);
+    // Below about 3 degrees of bend the plane is noise.
+    (normal.length() > 0.05 * first.length() * last.length()).then(|| normal.normalize())
 }
 
 /// Standing still: chest rising with the breath, weight shifting gently from foot to foot, head looking around.
@@ -86,6 +126,10 @@ pub fn idle(skeleton: &Skeleton) -> Clip {
         rig.relaxed_arms(&mut pose);
         rig.turn(&mut pose, "LeftShoulder", Quat::from_rotation_z(deg(1.0) * breath));
         rig.turn(&mut pose, "RightShoulder", Quat::from_rotation_z(deg(-1.0) * breath));
+        rig.turn(&mut pose, "Neck", Quat::from_rotation_x(deg(1.0) * breath));
+        // Relaxed hands: fingers loosely curled, opening and closing a little with the breath.
+        rig.curl_fingers(&mut pose, "Left", deg(14.0) + deg(4.0) * breath);
+        rig.curl_fingers(&mut pose, "Right", deg(14.0) - deg(4.0) * breath);
         rig.turn(
             &mut pose,
             "Head",
@@ -98,16 +142,21 @@ pub fn idle(skeleton: &Skeleton) -> Clip {
 /// Right hand raised beside the head, forearm swinging side to side.
 pub fn wave(skeleton: &Skeleton) -> Clip {
     let rig = Rig { skeleton };
-    Clip::sample("wave", 1.6, |phase| {
+    Clip::sample("wave", 1.5, |phase| {
         let a = phase * TAU;
         let mut pose = Pose::rest(skeleton.len());
         rig.relaxed_arms(&mut pose);
-        rig.turn(&mut pose, "Spine1", Quat::from_rotation_z(deg(2.0)));
+        // The body leans away from the raised arm and sways a little with the wave.
+        rig.turn(&mut pose, "Spine1", Quat::from_rotation_z(deg(2.0) + deg(1.0) * a.sin()));
         rig.aim(&mut pose, "RightArm", Vec3::new(-0.85, 0.45, 0.2));
         let swing = deg(18.0) + deg(24.0) * a.sin();
         let forearm = Vec3::new(-swing.sin(), swing.cos(), 0.2);
         rig.aim(&mut pose, "RightForeArm", forearm);
         rig.aim(&mut pose, "RightHand", forearm + Vec3::new(0.0, 0.0, -0.1));
+        // The waving hand open (a touch behind straight), the other relaxed.
+        rig.curl_fingers(&mut pose, "Right", deg(-4.0) + deg(3.0) * a.sin());
+        rig.curl_fingers(&mut pose, "Left", deg(14.0));
+        rig.turn(&mut pose, "Spine2", Quat::from_rotation_z(deg(1.5) * a.sin()));
         rig.turn(&mut pose, "Head", Quat::from_rotation_z(deg(3.0) * a.sin()) * Quat::from_rotation_y(deg(-8.0)));
         pose
     })
@@ -117,7 +166,7 @@ pub fn wave(skeleton: &Skeleton) -> Clip {
 /// against the legs, pelvis bobs twice per cycle and turns with the stride.
 pub fn walk(skeleton: &Skeleton) -> Clip {
     let rig = Rig { skeleton };
-    Clip::sample("walk", 1.1, |phase| {
+    Clip::sample("walk", 1.0, |phase| {
         let a = phase * TAU;
         let mut pose = Pose::rest(skeleton.len());
         // Lowest at double support (twice per cycle), sway over the standing foot.
@@ -144,7 +193,58 @@ pub fn walk(skeleton: &Skeleton) -> Clip {
                 Quat::from_rotation_x(deg(-12.0) - deg(10.0) * s.sin().max(0.0)),
             );
         }
+        // The chest counter-rotates against the pelvis, the neck keeps the head on the path.
+        rig.turn(&mut pose, "Spine2", Quat::from_rotation_y(deg(-3.0) * a.sin()));
+        rig.turn(&mut pose, "Neck", Quat::from_rotation_y(deg(3.0) * a.sin()));
         rig.turn(&mut pose, "Head", Quat::from_rotation_y(deg(4.0) * a.sin()));
+        rig.curl_fingers(&mut pose, "Left", deg(18.0) + deg(6.0) * a.sin());
+        rig.curl_fingers(&mut pose, "Right", deg(18.0) - deg(6.0) * a.sin());
         pose
     })
+}
+
+/// The walk moving forward (+Z) so that the foot on the ground stays put while the body passes over it: between
+/// two frames the root advances by as much as the foot moving backwards (relative to the hips) moves, the stance
+/// foot. The in-place walk's poses with the root advancing; the last frame is the first one cycle further on
+/// (root motion).
+pub fn walk_forward(skeleton: &Skeleton, walk: &Clip) -> Clip {
+    let advance = stance_advance(skeleton, walk);
+    let poses = walk
+        .poses
+        .iter()
+        .zip(&advance)
+        .map(|(p, &z)| {
+            let mut p = p.clone();
+            p.root_offset.z += z;
+            p
+        })
+        .collect();
+    Clip { name: "walk_forward".into(), times: walk.times.clone(), poses }
+}
+
+/// How far the root must have moved forward at each frame of an in-place walk for the stance foot to stay put.
+fn stance_advance(skeleton: &Skeleton, walk: &Clip) -> Vec<f32> {
+    let feet = [crate::body::bone_named(skeleton, "LeftFoot"), crate::body::bone_named(skeleton, "RightFoot")];
+    let [Some(left), Some(right)] = feet else {
+        return vec![0.0; walk.poses.len()];
+    };
+    let z: Vec<[f32; 2]> = walk
+        .poses
+        .iter()
+        .map(|p| {
+            let w = skeleton.world_transforms(p);
+            [w[left].translation.z, w[right].translation.z]
+        })
+        .collect();
+    let mut advance = vec![0.0f32];
+    for f in 1..z.len() {
+        let backwards = (z[f - 1][0] - z[f][0]).max(z[f - 1][1] - z[f][1]).max(0.0);
+        advance.push(advance[f - 1] + backwards);
+    }
+    advance
+}
+
+/// Metres per second the forward walk covers (one cycle's advance over its period).
+pub fn walking_speed(skeleton: &Skeleton, walk: &Clip) -> f32 {
+    stance_advance(skeleton, walk).last().copied().unwrap_or(0.0) / walk.duration().max(1e-6)
 }
