@@ -222,13 +222,19 @@ fn kiosk(root: &Path, args: &[String]) -> Result<()> {
         }
     }
     let tools = setup::ensure_tools(root)?;
-    cargo(root, &tools, &["build", "--release", "-p", "lifelike-appliance", "--bin", "lifelike", "-p", "lifelike-ui"])?;
+    // The dev profile (dependencies and core at opt-level 2): the same build the tests use, so no second full build;
+    // the small profile's visit takes seconds in it.
+    cargo(
+        root,
+        &tools,
+        &["build", "-p", "lifelike-appliance", "--bin", "lifelike", "-p", "lifelike-ui", "--bin", "lifelike-ui"],
+    )?;
     if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
         eprintln!("xtask kiosk: no DISPLAY; on a headless machine run `xvfb-run -a cargo xtask kiosk`");
     }
     let dir = root.join("out").join("kiosk-desk");
     std::fs::create_dir_all(dir.join("stick")).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let bin = root.join("target").join("release");
+    let bin = root.join("target").join("debug");
     let mut daemon = Command::new(bin.join("lifelike"))
         .args(["kiosk", "--camera", "sim", "--profile", &profile, "--dir"])
         .arg(&dir)
