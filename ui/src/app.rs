@@ -435,8 +435,10 @@ impl BoothUi {
         }
         pose_guide(p, img, if ready || countdown.is_some() { GREEN } else { INK });
         if let Some(n) = countdown {
+            // Big enough to read from where the guest stands: the whole free side of the screen.
             p.rect_filled(img, 0.0, Color32::from_black_alpha(110));
-            p.text(img.center(), Align2::CENTER_CENTER, n.to_string(), FontId::proportional(img.height() * 0.6), INK);
+            let size = (side.height() * 0.8).min(side.width() * 0.9);
+            p.text(side.center(), Align2::CENTER_CENTER, n.to_string(), FontId::proportional(size), GREEN);
             return;
         }
         // The one thing to do now, big; the checklist under it.
@@ -943,9 +945,18 @@ impl BoothUi {
                     ]
                 }
             };
-            for (k, v) in lines {
-                y += l.wrapped_left(p, pos2(r.left(), y), &k, l.small(), MUTED, r.width());
-                y += l.wrapped_left(p, pos2(r.left(), y), &v, l.body(), INK, r.width());
+            // One column in portrait, two in landscape (the rows would run under the buttons).
+            let columns = if l.portrait { 1 } else { 2 };
+            let per = lines.len().div_ceil(columns);
+            let col_w = (r.width() - l.s * 0.04 * (columns - 1) as f32) / columns as f32;
+            let top = y;
+            for (i, (k, v)) in lines.into_iter().enumerate() {
+                if i > 0 && i % per == 0 {
+                    y = top;
+                }
+                let x = r.left() + (i / per) as f32 * (col_w + l.s * 0.04);
+                y += l.wrapped_left(p, pos2(x, y), &k, l.small(), MUTED, col_w);
+                y += l.wrapped_left(p, pos2(x, y), &v, l.body(), INK, col_w);
                 y += l.s * 0.012;
             }
             let wipe = Rect::from_min_max(
