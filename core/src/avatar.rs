@@ -4,7 +4,7 @@
 use crate::anim::{Clip, standard_clips};
 use crate::body::{BodyModel, Pose, ShapeParams, Skeleton};
 use crate::error::Result;
-use crate::export::glb::AvatarGlb;
+use crate::export::glb::{AvatarGlb, Rights};
 use crate::image::LinearImage;
 use crate::mesh::{SeamSplit, SkinnedMesh};
 use glam::Vec3;
@@ -58,9 +58,21 @@ impl Avatar {
     }
 
     pub fn to_glb(&self, name: &str) -> Result<Vec<u8>> {
+        self.to_glb_with(name, &Rights::default())
+    }
+
+    /// The GLB with the file's rights metadata (who owns the likeness, who made it).
+    pub fn to_glb_with(&self, name: &str, rights: &Rights) -> Result<Vec<u8>> {
         let png = self.albedo.encode_png()?;
-        AvatarGlb { name, mesh: &self.mesh, skeleton: Some(&self.skeleton), albedo_png: &png, clips: &self.clips }
-            .to_bytes()
+        AvatarGlb {
+            name,
+            mesh: &self.mesh,
+            skeleton: Some(&self.skeleton),
+            albedo_png: &png,
+            clips: &self.clips,
+            rights,
+        }
+        .to_bytes()
     }
 }
 

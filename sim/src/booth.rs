@@ -165,8 +165,15 @@ impl SimulatedBooth {
     /// The ground-truth subject as a static textured GLB (posed, dressed mesh in world space).
     pub fn ground_truth_glb(&self) -> lifelike_core::Result<Vec<u8>> {
         let png = self.albedo.encode_png()?;
-        AvatarGlb { name: "ground-truth-subject", mesh: &self.mesh, skeleton: None, albedo_png: &png, clips: &[] }
-            .to_bytes()
+        AvatarGlb {
+            name: "ground-truth-subject",
+            mesh: &self.mesh,
+            skeleton: None,
+            albedo_png: &png,
+            clips: &[],
+            rights: &Default::default(),
+        }
+        .to_bytes()
     }
 
     fn ray(&self, pixel: Vec2) -> Vec3 {

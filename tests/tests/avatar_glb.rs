@@ -40,8 +40,32 @@ fn avatars_of_several_random_shapes_pass_the_khronos_validator_with_no_errors_or
         std::fs::write(&path, &bytes).unwrap();
         assert_validates(&path);
         let (doc, _, _) = gltf::import_slice(&bytes).expect("gltf crate re-reads the file");
-        assert_eq!((doc.meshes().count(), doc.skins().count(), doc.animations().count()), (1, 1, 3));
+        assert_eq!((doc.meshes().count(), doc.skins().count(), doc.animations().count()), (1, 1, 4));
     }
+}
+
+#[test]
+fn the_file_says_who_owns_the_likeness_and_the_body_models_licence() {
+    let params = ShapeParams::sample_guest(&mut SplitMix64::new(5));
+    let avatar = Avatar::from_shape(model(), &params, |v| procedural_albedo(model(), v, 5, 64));
+    let rights =
+        lifelike_core::export::glb::Rights { made_by: Some("Test Booth, Hall 3".into()), ..Default::default() };
+    let bytes = avatar.to_glb_with("test-avatar", &rights).unwrap();
+    // The JSON chunk as written (the gltf crate drops extras): after the 12-byte header, length then "JSON".
+    let length = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    assert_eq!(&bytes[16..20], b"JSON");
+    let json: serde_json::Value = serde_json::from_slice(&bytes[20..20 + length]).unwrap();
+    let asset = &json["asset"];
+    let copyright = asset["copyright"].as_str().expect("asset.copyright");
+    assert!(copyright.contains("the person pictured") && copyright.contains("CC0-1.0"), "{copyright}");
+    assert!(copyright.contains("Test Booth, Hall 3"), "{copyright}");
+    assert!(asset["generator"].as_str().unwrap().starts_with("lifelike "));
+    assert_eq!(asset["extras"]["bodyModel"]["licence"], "CC0-1.0");
+    assert_eq!(asset["extras"]["likeness"]["owner"], "the person pictured");
+    assert_eq!(asset["extras"]["madeBy"], "Test Booth, Hall 3");
+    let path = scratch("rights.glb");
+    std::fs::write(&path, &bytes).unwrap();
+    assert_validates(&path);
 }
 
 #[test]
@@ -71,14 +95,23 @@ fn the_file_re_reads_and_its_skin_reproduces_the_bind_pose() {
     let (doc, buffers, images) = gltf::import_slice(&bytes).expect("gltf crate reads the file");
     assert_eq!(images.len(), 1, "one albedo texture");
     let names: Vec<&str> = doc.animations().filter_map(|a| a.name()).collect();
-    assert_eq!(names, ["idle", "wave", "walk"]);
+    assert_eq!(names, lifelike_core::anim::STANDARD_CLIPS);
 
     let skin = doc.skins().next().expect("a skin");
     let joints: Vec<gltf::Node> = skin.joints().collect();
-    assert_eq!(joints.len(), 52);
+    // The body's 52 bones, then Mixamo's 13 leaf joints (65, as Mixamo characters have without eyes).
+    assert_eq!(joints.len(), 65);
     for (joint, bone) in joints.iter().zip(&model().bones) {
         assert_eq!(joint.name(), Some(bone.name.as_str()));
     }
+    let leaves: Vec<&str> = joints[52..].iter().filter_map(|j| j.name()).collect();
+    for leaf in ["HeadTop_End", "LeftToe_End", "RightToe_End", "LeftHandThumb4", "RightHandPinky4"] {
+        assert!(leaves.contains(&format!("mixamorig:{leaf}").as_str()), "{leaf} in {leaves:?}");
+    }
+    // Each leaf sits at its parent bone's tail: the head's top above the head joint, toe ends in front.
+    let head_top = joints.iter().find(|j| j.name() == Some("mixamorig:HeadTop_End")).unwrap();
+    let t = head_top.transform().decomposed().0;
+    assert!(t[1] > 0.08 && t[0].abs() < 0.01 && t[2].abs() < 0.01, "HeadTop_End at {t:?} in the head's frame");
     assert!(joints.iter().any(|j| j.name() == Some("mixamorig:Hips")));
     let ibm: Vec<Mat4> = skin
         .reader(|b| Some(&buffers[b.index()]))

@@ -86,6 +86,11 @@ folder = ""
 # Unmount a real stick after the export so the guest can pull it.
 unmount = true
 
+[export]
+# Who made the avatar, written into each file's copyright line beside "the person pictured" (who owns their
+# likeness) and the body model's CC0 licence: the booth's or the event's name. Empty: not written.
+made_by = ""
+
 [api]
 # The local API's Unix socket; only the owner and `group` may connect (mode 0660).
 socket = "/run/lifelike/kiosk.sock"
@@ -186,6 +191,8 @@ pub struct Config {
     pub unmount: bool,
     pub socket: PathBuf,
     pub group: Option<String>,
+    /// `export.made_by`: written into every avatar's copyright metadata.
+    pub made_by: Option<String>,
 }
 
 impl Default for Config {
@@ -442,6 +449,10 @@ impl Config {
             (Profile::Small, true) => (Some((960, 540)), 256),
         };
         let group = r.string("api", "group")?;
+        let made_by = r.string("export", "made_by")?;
+        if made_by.len() > 200 || made_by.chars().any(char::is_control) {
+            return Err(r.err("export", "made_by", "expected one line of at most 200 bytes"));
+        }
         Ok(Config {
             camera,
             real_camera,
@@ -462,6 +473,7 @@ impl Config {
             unmount: r.boolean("usb", "unmount")?,
             socket: r.path("api", "socket", false)?.expect("not empty"),
             group: (!group.is_empty()).then_some(group),
+            made_by: (!made_by.trim().is_empty()).then(|| made_by.trim().to_string()),
         })
     }
 

@@ -11,6 +11,7 @@ use crate::camera::v4l2::{PixelFormat, Preference, V4l2Source};
 use glam::{Affine3A, Vec3};
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
+use lifelike_core::export::glb::Rights;
 use lifelike_core::frame::{Frame, FrameSource};
 use lifelike_core::geometry::GeometryProfile;
 use lifelike_core::person::PersonModels;
@@ -180,6 +181,8 @@ pub struct BoothPipeline {
     pub texture_size: u32,
     /// None: the body prior only (`reconstruction.geometry = "off"`).
     pub geometry: Option<GeometryProfile>,
+    /// The copyright metadata of every file (`export.made_by`).
+    pub rights: Rights,
 }
 
 /// The booth and pipeline a configuration asks for.
@@ -190,8 +193,13 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
         CameraSource::Sim => Box::new(SimBooth::new(body.clone(), config)),
         CameraSource::V4l2 | CameraSource::DepthAi => Box::new(CameraBooth::from_config(config)?),
     };
-    let pipeline =
-        BoothPipeline { body, models, texture_size: config.texture_size, geometry: config.geometry().profile() };
+    let pipeline = BoothPipeline {
+        body,
+        models,
+        texture_size: config.texture_size,
+        geometry: config.geometry().profile(),
+        rights: Rights { made_by: config.made_by.clone(), ..Rights::default() },
+    };
     Ok((booth, Box::new(pipeline)))
 }
 
@@ -249,7 +257,7 @@ impl Pipeline for BoothPipeline {
         let result =
             reconstruct(&self.models, &self.body, &input, &options).map_err(|e| format!("reconstruction: {e}"))?;
         progress("encode GLB", 0.9);
-        let glb = result.avatar.to_glb("lifelike-avatar").map_err(|e| format!("GLB export: {e}"))?;
+        let glb = result.avatar.to_glb_with("lifelike-avatar", &self.rights).map_err(|e| format!("GLB export: {e}"))?;
         Ok(AvatarFile { glb, kind: result.kind })
     }
 }

@@ -1,7 +1,9 @@
 //! glTF 2.0 binary (GLB) writer for a skinned, textured, animated avatar.
 //!
 //! Layout: node 0 is the mesh (a scene root without transform, as the spec asks of skinned meshes); with a
-//! skeleton, nodes 1.. are the bones in skeleton order (node = 1 + bone index), bone 0 a second scene root.
+//! skeleton, nodes 1.. are the bones in skeleton order (node = 1 + bone index), bone 0 a second scene root, then
+//! the leaf joints Mixamo characters end their chains with ([`leaf_joints`]: `HeadTop_End`, finger tips `*4`,
+//! `*Toe_End`), which carry no weight but let clips and retargeting tools that name them find them.
 //! Without one (a static mesh, e.g. a simulator's ground truth) there is no skin and no animation. All data is in
 //! one binary buffer; every accessor carries min and max. Metres, Y up, facing +Z.
 
@@ -27,6 +29,83 @@ pub struct AvatarGlb<'a> {
     /// sRGB PNG bytes of the base colour texture.
     pub albedo_png: &'a [u8],
     pub clips: &'a [Clip],
+    pub rights: &'a Rights,
+}
+
+/// Who owns what in the file, written to `asset.copyright` and `asset.extras` so that a viewer, an avatar
+/// platform or a person reading the JSON sees it: the guest owns their likeness; the body model it was built on
+/// is CC0.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rights {
+    /// Whose likeness this is: "the guest" unless the booth knows a name the guest gave.
+    pub likeness_owner: String,
+    /// The booth or event that made it, if the operator configured one.
+    pub made_by: Option<String>,
+}
+
+impl Default for Rights {
+    fn default() -> Self {
+        Rights { likeness_owner: "the person pictured".into(), made_by: None }
+    }
+}
+
+/// The body model's licence, carried into every file built on it (assets/body/NOTICE).
+pub const BODY_MODEL_LICENCE: &str = "CC0-1.0";
+
+impl Rights {
+    fn asset(&self) -> Value {
+        let made = self.made_by.as_deref().map(|m| format!(", made at {m}")).unwrap_or_default();
+        let mut asset = json!({
+            "version": "2.0",
+            "generator": concat!("lifelike ", env!("CARGO_PKG_VERSION")),
+            "copyright": format!(
+                "Likeness: {}, all rights reserved{made}. Body model: MakeHuman/MPFB2, {BODY_MODEL_LICENCE}.",
+                self.likeness_owner
+            ),
+            "extras": {
+                "likeness": {"owner": self.likeness_owner, "licence": "all rights reserved by the owner"},
+                "bodyModel": {"name": "MakeHuman / MPFB2 assets", "licence": BODY_MODEL_LICENCE},
+            }
+        });
+        if let Some(m) = &self.made_by {
+            asset["extras"]["madeBy"] = json!(m);
+        }
+        asset
+    }
+}
+
+/// A joint at the end of a chain: no bone of its own in the skeleton, placed at its parent's tail.
+pub struct LeafJoint {
+    pub name: String,
+    pub parent: usize,
+    /// The leaf's place in its parent's bone frame (along the parent's +Y: the frame is the parent's).
+    pub offset: glam::Vec3,
+}
+
+/// Mixamo's leaf joints for a skeleton with Mixamo names: `HeadTop_End` on the head, `*Hand<Finger>4` on each
+/// third finger bone, `*Toe_End` on each toe; each at its parent's tail, in its parent's orientation.
+pub fn leaf_joints(skeleton: &Skeleton) -> Vec<LeafJoint> {
+    let mut leaves = Vec::new();
+    for (i, bone) in skeleton.bones.iter().enumerate() {
+        let (prefix, short) = match bone.name.split_once(':') {
+            Some((p, s)) => (format!("{p}:"), s),
+            None => (String::new(), bone.name.as_str()),
+        };
+        let leaf = if short == "Head" {
+            Some("HeadTop_End".to_string())
+        } else if let Some(side) = short.strip_suffix("ToeBase") {
+            Some(format!("{side}Toe_End"))
+        } else if short.contains("Hand") && short.ends_with('3') {
+            Some(format!("{}4", &short[..short.len() - 1]))
+        } else {
+            None
+        };
+        if let Some(name) = leaf {
+            let offset = bone.rest_world.inverse().transform_point3(bone.tail);
+            leaves.push(LeafJoint { name: format!("{prefix}{name}"), parent: i, offset });
+        }
+    }
+    leaves
 }
 
 /// One binary buffer and the accessors into it.
@@ -120,6 +199,7 @@ impl AvatarGlb<'_> {
             return Err(Error::Invalid("triangle index out of range".into()));
         }
         let bones = self.skeleton.map(|s| s.bones.as_slice()).unwrap_or(&[]);
+        let leaves = self.skeleton.map(leaf_joints).unwrap_or_default();
         if self.skeleton.is_some() && mesh.joints.iter().flatten().any(|&j| j as usize >= bones.len()) {
             return Err(Error::Invalid("joint index out of range".into()));
         }
@@ -160,8 +240,12 @@ impl AvatarGlb<'_> {
                 .unzip();
             attributes["JOINTS_0"] = json!(b.bytes4(&joints));
             attributes["WEIGHTS_0"] = json!(b.floats(&weights, "VEC4", Some(ARRAY_BUFFER)));
-            let ibm: Vec<[f32; 16]> =
+            let mut ibm: Vec<[f32; 16]> =
                 skeleton.inverse_bind_matrices().iter().map(|m| glam::Mat4::from(*m).to_cols_array()).collect();
+            for leaf in &leaves {
+                let world = skeleton.bones[leaf.parent].rest_world * glam::Affine3A::from_translation(leaf.offset);
+                ibm.push(glam::Mat4::from(world.inverse()).to_cols_array());
+            }
             skin = Some(b.floats(&ibm, "MAT4", None));
         }
         let a_idx = b.indices(&mesh.triangles);
@@ -175,12 +259,20 @@ impl AvatarGlb<'_> {
             let (scale, rotation, translation) = bone.rest_local.to_scale_rotation_translation();
             let _ = scale; // rigid bones: the rest frames are orthonormal
             let mut node = json!({"name": bone.name, "rotation": rotation.normalize().to_array(), "translation": translation.to_array()});
-            let children: Vec<usize> =
-                bones.iter().enumerate().filter(|(_, c)| c.parent == Some(i)).map(|(c, _)| c + 1).collect();
+            let children: Vec<usize> = bones
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.parent == Some(i))
+                .map(|(c, _)| c + 1)
+                .chain(leaves.iter().enumerate().filter(|(_, l)| l.parent == i).map(|(k, _)| 1 + bones.len() + k))
+                .collect();
             if !children.is_empty() {
                 node["children"] = json!(children);
             }
             nodes.push(node);
+        }
+        for leaf in &leaves {
+            nodes.push(json!({"name": leaf.name, "translation": leaf.offset.to_array()}));
         }
         let root = bones.iter().position(|bone| bone.parent.is_none()).unwrap_or(0);
 
@@ -192,7 +284,7 @@ impl AvatarGlb<'_> {
         }
 
         let mut doc = json!({
-            "asset": {"version": "2.0", "generator": concat!("lifelike ", env!("CARGO_PKG_VERSION"))},
+            "asset": self.rights.asset(),
             "scene": 0,
             "scenes": [{"name": self.name, "nodes": if skin.is_some() { vec![0, root + 1] } else { vec![0] }}],
             "nodes": nodes,
@@ -205,7 +297,7 @@ impl AvatarGlb<'_> {
             "images": [{"name": "albedo", "bufferView": image_view, "mimeType": "image/png"}],
         });
         if let Some(ibm) = skin {
-            doc["skins"] = json!([{"name": "mixamorig", "inverseBindMatrices": ibm, "joints": (1..=bones.len()).collect::<Vec<_>>(), "skeleton": root + 1}]);
+            doc["skins"] = json!([{"name": "mixamorig", "inverseBindMatrices": ibm, "joints": (1..=bones.len() + leaves.len()).collect::<Vec<_>>(), "skeleton": root + 1}]);
         }
         if !animations.is_empty() {
             doc["animations"] = json!(animations);
