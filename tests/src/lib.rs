@@ -267,3 +267,47 @@ mod tests {
         assert!(text.contains("(at byte 12)"), "{text}");
     }
 }
+
+/// The folder with the browser test's npm packages (`three/`, `model-viewer/`), installed by `cargo xtask setup`.
+fn browser_tools() -> Result<PathBuf, String> {
+    let dir = match std::env::var_os("LIFELIKE_BROWSER_TOOLS") {
+        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
+        _ => workspace_root().join("target/tools/browser"),
+    };
+    if dir.join("three/node_modules/three/package.json").is_file()
+        && dir.join("model-viewer/node_modules/@google/model-viewer/package.json").is_file()
+    {
+        Ok(dir)
+    } else {
+        Err(format!("three.js and model-viewer not installed in {}: run `cargo xtask setup`", dir.display()))
+    }
+}
+
+/// Opens a GLB in three.js and in `<model-viewer>` in headless Chromium (tests/browser/viewers.mjs) and returns
+/// what they reported; the pictures the spec asks for are written into `out_dir`.
+pub fn open_in_viewers(glb: &Path, spec: &Value, out_dir: &Path) -> Result<Value, String> {
+    let tools = browser_tools()?;
+    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    let spec_path = out_dir.join("spec.json");
+    std::fs::write(&spec_path, spec.to_string()).map_err(|e| format!("{}: {e}", spec_path.display()))?;
+    let script = workspace_root().join("tests/browser/viewers.mjs");
+    let output = Command::new("node")
+        .arg(&script)
+        .arg(glb)
+        .arg(&spec_path)
+        .arg(out_dir)
+        .env("LIFELIKE_BROWSER_TOOLS", &tools)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| format!("cannot start `node` for {}: {e}; run `cargo xtask setup`", script.display()))?;
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    if !output.status.success() {
+        return Err(format!(
+            "the browser check could not run ({}): {}",
+            output.status,
+            String::from_utf8_lossy(&output.stderr).trim()
+        ));
+    }
+    let line = stdout.lines().rev().find(|l| l.starts_with('{')).ok_or("the browser check printed no report")?;
+    serde_json::from_str(line).map_err(|e| format!("unreadable browser report ({e}): {line}"))
+}

@@ -3,6 +3,8 @@
 //! * Debian packages: `node`, `npm`, `python3` with pip, and the Vulkan software driver (Mesa lavapipe);
 //! * the ONNX Runtime library, unpacked from the PyPI wheel `onnxruntime==1.31.1` into `target/tools/`;
 //! * the Khronos glTF-Validator, the npm package `gltf-validator`, into `target/tools/`;
+//! * the web viewers the avatar is tested in, three.js (with puppeteer-core to drive Debian's Chromium) and
+//!   Google's `<model-viewer>`, from npm into `target/tools/browser/`;
 //! * a Python virtual environment with the DepthAI SDK (`depthai==3.12.0`) for the OAK camera's sidecar, in
 //!   `target/tools/depthai-venv-3.12.0/`.
 //!
@@ -20,13 +22,18 @@ type Result<T> = std::result::Result<T, String>;
 pub const ORT_VERSION: &str = "1.31.1";
 pub const VALIDATOR_VERSION: &str = "2.0.0-dev.3.10";
 pub const DEPTHAI_VERSION: &str = "3.12.0";
+/// three.js r187 and the puppeteer-core that drives Chromium (no browser download: it uses /usr/bin/chromium).
+const THREE_PACKAGES: &[(&str, &str)] = &[("three", "0.187.0"), ("puppeteer-core", "25.16.0")];
+/// model-viewer in its own folder: it wants three ^0.183 beside it (its bundle carries its own copy).
+const MODEL_VIEWER_PACKAGES: &[(&str, &str)] = &[("@google/model-viewer", "4.4.0")];
 
 /// Debian packages needed whatever is on PATH: the Vulkan software driver (the wgpu tests); libclang for the
 /// `v4l` crate's bindgen; systemd and udev for `systemd-analyze` and `udevadm verify` on the units and rules;
 /// python3-venv for the DepthAI sidecar's environment; cage, the kiosk compositor the UI unit starts (so
-/// `systemd-analyze verify` checks that unit against the real binary).
+/// `systemd-analyze verify` checks that unit against the real binary); chromium, where the avatar is opened in
+/// three.js and model-viewer.
 const DEBIAN_PACKAGES: &[&str] =
-    &["mesa-vulkan-drivers", "libvulkan1", "libclang-dev", "systemd", "udev", "python3-venv", "cage"];
+    &["mesa-vulkan-drivers", "libvulkan1", "libclang-dev", "systemd", "udev", "python3-venv", "cage", "chromium"];
 
 /// Commands needed on PATH, with the Debian package that provides each.
 const COMMANDS: &[(&str, &str)] = &[("node", "nodejs"), ("npm", "npm"), ("python3", "python3")];
@@ -44,6 +51,8 @@ pub struct Tools {
     pub tools_dir: PathBuf,
     /// The Python of the DepthAI sidecar's virtual environment.
     pub depthai_python: PathBuf,
+    /// `target/tools/browser`, with `three/` and `model-viewer/` npm folders.
+    pub browser_dir: PathBuf,
 }
 
 impl Tools {
@@ -54,6 +63,7 @@ impl Tools {
             ("LIFELIKE_TOOLS_DIR".into(), self.tools_dir.to_string_lossy().into_owned()),
             ("GLTF_VALIDATOR_MODULE".into(), self.validator_module.to_string_lossy().into_owned()),
             ("LIFELIKE_DEPTHAI_PYTHON".into(), self.depthai_python.to_string_lossy().into_owned()),
+            ("LIFELIKE_BROWSER_TOOLS".into(), self.browser_dir.to_string_lossy().into_owned()),
         ]
     }
 }
@@ -71,7 +81,10 @@ pub fn ensure_tools(root: &Path) -> Result<Tools> {
     let ort_dylib = ensure_onnxruntime(&tools_dir)?;
     let validator_module = ensure_validator(&tools_dir)?;
     let depthai_python = ensure_depthai_venv(&tools_dir)?;
-    Ok(Tools { ort_dylib, validator_module, tools_dir, depthai_python })
+    let browser_dir = tools_dir.join("browser");
+    ensure_npm(&browser_dir.join("three"), THREE_PACKAGES)?;
+    ensure_npm(&browser_dir.join("model-viewer"), MODEL_VIEWER_PACKAGES)?;
+    Ok(Tools { ort_dylib, validator_module, tools_dir, depthai_python, browser_dir })
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -301,36 +314,42 @@ fn temp_name(path: &Path) -> PathBuf {
 
 fn ensure_validator(tools_dir: &Path) -> Result<PathBuf> {
     let prefix = tools_dir.join("gltf-validator");
-    let module = prefix.join("node_modules").join("gltf-validator");
-    let marker = prefix.join(format!(".installed-{VALIDATOR_VERSION}"));
-    if marker.is_file() && installed_version(&module).as_deref() == Some(VALIDATOR_VERSION) {
-        return Ok(module);
+    ensure_npm(&prefix, &[("gltf-validator", VALIDATOR_VERSION)])?;
+    Ok(prefix.join("node_modules").join("gltf-validator"))
+}
+
+/// npm packages at exact versions in their own folder, trusted once the marker naming them all exists.
+fn ensure_npm(prefix: &Path, packages: &[(&str, &str)]) -> Result<()> {
+    let specs: Vec<String> = packages.iter().map(|(name, version)| format!("{name}@{version}")).collect();
+    let marker = prefix.join(".installed");
+    let module = |name: &str| prefix.join("node_modules").join(name);
+    let wanted = specs.join("\n") + "\n";
+    if fs::read_to_string(&marker).is_ok_and(|m| m == wanted)
+        && packages.iter().all(|(name, version)| installed_version(&module(name)).as_deref() == Some(*version))
+    {
+        return Ok(());
     }
-    eprintln!(
-        "xtask setup: installing glTF-Validator (npm gltf-validator@{VALIDATOR_VERSION}) into {}",
-        prefix.display()
-    );
-    fs::create_dir_all(&prefix).map_err(|e| format!("cannot create {}: {e}", prefix.display()))?;
+    let list = specs.join(" ");
+    eprintln!("xtask setup: installing {list} from npm into {}", prefix.display());
+    fs::create_dir_all(prefix).map_err(|e| format!("cannot create {}: {e}", prefix.display()))?;
     let _ = fs::remove_file(&marker);
-
-    let spec = format!("gltf-validator@{VALIDATOR_VERSION}");
     let mut command = Command::new("npm");
-    command.args(["install", "--no-audit", "--no-fund", "--prefix"]).arg(&prefix).arg(&spec);
-    run_quiet(command, &format!("npm install --no-audit --no-fund --prefix {} {spec}", prefix.display()))?;
-
-    match installed_version(&module) {
-        Some(v) if v == VALIDATOR_VERSION => {}
-        other => {
-            return Err(format!(
-                "after `npm install {spec}`, {} has version {}; {RETRY}",
-                module.join("package.json").display(),
-                other.as_deref().unwrap_or("(none)")
-            ));
+    command.args(["install", "--no-audit", "--no-fund", "--prefix"]).arg(prefix).args(&specs);
+    run_quiet(command, &format!("npm install --no-audit --no-fund --prefix {} {list}", prefix.display()))?;
+    for (name, version) in packages {
+        match installed_version(&module(name)) {
+            Some(v) if v == *version => {}
+            other => {
+                return Err(format!(
+                    "after `npm install {list}`, {} has version {}; {RETRY}",
+                    module(name).join("package.json").display(),
+                    other.as_deref().unwrap_or("(none)")
+                ));
+            }
         }
     }
     // Written only once npm has finished: an interrupted install is redone.
-    write_atomic(&marker, format!("{spec}\n").as_bytes())?;
-    Ok(module)
+    write_atomic(&marker, wanted.as_bytes())
 }
 
 // ---------------------------------------------------------------------------------------------------------------
