@@ -167,7 +167,7 @@ fn install(root: &Path, args: &[String]) -> Result<()> {
     }
     let dest = dest.ok_or_else(|| format!("install needs --root DIR\n{USAGE}"))?;
     let tools = setup::ensure_tools(root)?;
-    let mut build = vec!["build", "-p", "lifelike-appliance"];
+    let mut build = vec!["build", "-p", "lifelike-appliance", "-p", "lifelike-ui"];
     if !debug {
         build.push("--release");
     }
@@ -183,7 +183,7 @@ fn install(root: &Path, args: &[String]) -> Result<()> {
     }
     let ui = Some(bin.join("lifelike-ui")).filter(|p| p.is_file());
     if ui.is_none() {
-        eprintln!("xtask install: no lifelike-ui binary is built yet; lifelike-ui.service needs one in /usr/bin");
+        return Err(format!("the build made no {}", bin.join("lifelike-ui").display()));
     }
     let inputs = install::Inputs {
         lifelike,
