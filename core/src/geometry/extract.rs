@@ -173,6 +173,17 @@ pub fn clothed_avatar(
             }
         }
     });
+    // The surface cannot resolve fingers (its cells are centimetres wide: a hand is one mitten), so finger weights
+    // fold into their hand: a finger bone curling inside a mitten would only stretch the webbing between fingers.
+    let hand_of = finger_to_hand(&fit.skeleton);
+    dense.par_chunks_mut(bones).for_each(|row| {
+        for (j, &h) in hand_of.iter().enumerate() {
+            if h != j {
+                row[h] += row[j];
+                row[j] = 0.0;
+            }
+        }
+    });
     let edges = EdgeTable::of(triangles).edges;
     let alpha: Vec<f32> =
         closest.iter().map(|&(_, _, d)| 0.5 * (0.2 + 0.8 * (d / FULL_SMOOTHING_AT).min(1.0))).collect();
@@ -289,6 +300,31 @@ pub fn clothed_avatar(
 }
 
 /// Barycentrics of `p` (on or near the triangle) clamped into the triangle.
+/// For each bone, the bone its weights go to on a reconstructed surface: a finger bone's hand (the nearest
+/// ancestor named `LeftHand`/`RightHand`), every other bone itself.
+fn finger_to_hand(skeleton: &crate::body::Skeleton) -> Vec<usize> {
+    let short = |b: usize| {
+        let name = skeleton.bones[b].name.as_str();
+        name.split_once(':').map_or(name, |(_, s)| s)
+    };
+    (0..skeleton.len())
+        .map(|j| {
+            let is_hand = |b: usize| matches!(short(b), "LeftHand" | "RightHand");
+            if is_hand(j) || !(short(j).starts_with("LeftHand") || short(j).starts_with("RightHand")) {
+                return j;
+            }
+            let mut b = j;
+            while let Some(p) = skeleton.bones[b].parent {
+                if is_hand(p) {
+                    return p;
+                }
+                b = p;
+            }
+            j
+        })
+        .collect()
+}
+
 fn barycentric(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> [f32; 3] {
     let w = barycentric_unclamped(p, a, b, c).map(|x| x.max(0.0));
     let s = (w[0] + w[1] + w[2]).max(1e-12);
