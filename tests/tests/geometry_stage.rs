@@ -114,7 +114,7 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
         100.0 * ours,
         100.0 * body_share
     );
-    // Measured 0.22% against the body's 0.067% (the procedural walk strains the crotch of both): the bound is
+    // Measured 0.19% against the body's 0.056% (the procedural walk strains the crotch of both): the bound is
     // 5x the body's share, and never more than half a percent.
     assert!(
         ours <= (5.0 * body_share).min(0.005),
@@ -199,7 +199,12 @@ fn stretch(avatar: &lifelike_core::avatar::Avatar) -> (f64, f32) {
         .filter(|&[a, b]| rest[a as usize].distance(rest[b as usize]) >= 0.003)
         .collect();
     let (mut past, mut total, mut worst) = (0usize, 0usize, 1.0f32);
-    for clip in &avatar.clips {
+    // walk_forward is the walk moved along the floor (the same rotations, the root translated): the same edge
+    // lengths, so it is counted once, as the walk, and does not double the walk's weight in the share.
+    let clip = |name: &str| avatar.clips.iter().find(|c| c.name == name).expect("the standard clips");
+    let (walk, forward) = (clip("walk"), clip("walk_forward"));
+    assert!(walk.poses.iter().zip(&forward.poses).all(|(a, b)| a.rotations == b.rotations));
+    for clip in avatar.clips.iter().filter(|c| c.name != "walk_forward") {
         for pose in &clip.poses {
             let posed = avatar.posed_mesh(body(), pose);
             for &[a, b] in &edges {
