@@ -48,6 +48,10 @@ pub struct FitOptions {
     /// Beyond this much more (metres) an outline pixel is a hanging garment (a skirt's flare, a coat's hem), not
     /// the body: its pull fades (a soft cap), so the fit does not inflate the body to fill a dress.
     pub garment_reach_cap_m: f32,
+    /// Where each sole meets the floor, the lowest row of the mask under that foot, pixels. With the floor known
+    /// this row is the guest's distance (about a centimetre a pixel at 3 m), which keypoints alone leave loose
+    /// by several centimetres.
+    pub contact_sigma_px: f32,
 }
 
 impl Default for FitOptions {
@@ -61,6 +65,7 @@ impl Default for FitOptions {
             use_depth: true,
             garment_thickness_m: 0.015,
             garment_reach_cap_m: 0.04,
+            contact_sigma_px: 1.0,
         }
     }
 }
@@ -94,12 +99,21 @@ const POSED_BONES: [(&str, f32); 11] = [
     ("RightArm", 0.6),
     ("RightForeArm", 0.6),
     ("LeftUpLeg", 0.4),
-    ("LeftLeg", 0.4),
+    ("LeftLeg", 0.15),
     ("RightUpLeg", 0.4),
-    ("RightLeg", 0.4),
+    ("RightLeg", 0.15),
     ("Head", 0.4),
 ];
 const SHAPE: usize = 6;
+/// How far a guest's hips, neck or head stand off the stance's line over the feet, metres.
+const UPRIGHT_SIGMA_M: f32 = 0.03;
+/// A foot's sole in the image: its projected points this close to its lowest, pixels.
+const SOLE_BAND_PX: f32 = 4.0;
+/// How far a foot's lowest point may float off the floor, metres: tight, because a foot raised a little and
+/// moved towards the camera meets the same mask row (the contact term alone cannot tell them apart).
+const FLOOR_SIGMA_M: f64 = 0.004;
+/// Beyond about this many pixels the foot-contact residual stops growing.
+const CONTACT_CAP_PX: f32 = 40.0;
 const ROOT: usize = 6;
 const PARAMS: usize = SHAPE + ROOT + 3 * POSED_BONES.len();
 /// Keypoints on the face and hips are placed differently by detectors and by the mesh regressor: trust them less.
@@ -125,6 +139,8 @@ struct Shaped {
     vertices: Vec<Vec3>,
     skeleton: Skeleton,
     stance: Pose,
+    /// In the stance, how far in front of the feet (world z) the hips, neck and head are, metres.
+    upright: [f32; 3],
 }
 
 struct Problem<'a> {
@@ -143,7 +159,11 @@ struct Problem<'a> {
     /// [`FitOptions::garment_reach_cap_m`] in pixels.
     reach_cap_px: f32,
     /// Body vertices of the left and the right foot (moved most by the foot and toe bones).
-    feet: [Vec<u32>; 2],
+    feet: [Foot; 2],
+    /// LeftFoot, RightFoot, Hips, Neck, Head.
+    upright_bones: [usize; 5],
+    /// Per image column, the bottom edge of its lowest mask pixel (None: an empty column).
+    column_bottom: Vec<Option<f32>>,
     cache: std::cell::RefCell<Option<Shaped>>,
 }
 
@@ -156,9 +176,18 @@ impl Problem<'_> {
             stand_on_ground(&mut vertices, self.model.body_vertex_count);
             let skeleton = Skeleton::from_vertices(self.model, &vertices);
             let stance = Pose::standard(&skeleton, StandardPose::APose);
-            *self.cache.borrow_mut() = Some(Shaped { key, vertices, skeleton, stance });
+            let upright = self.upright_offsets(&skeleton, &stance);
+            *self.cache.borrow_mut() = Some(Shaped { key, vertices, skeleton, stance, upright });
         }
         std::cell::Ref::map(self.cache.borrow(), |c| c.as_ref().unwrap())
+    }
+
+    /// How far in front of the feet' midpoint (world z) the hips, neck and head stand in `pose`.
+    fn upright_offsets(&self, skeleton: &Skeleton, pose: &Pose) -> [f32; 3] {
+        let world = skeleton.world_transforms(pose);
+        let [left, right, hips, neck, head] = self.upright_bones.map(|b| world[b].translation.z);
+        let feet = 0.5 * (left + right);
+        [hips - feet, neck - feet, head - feet]
     }
 
     fn pose(&self, shaped: &Shaped, theta: &[f64]) -> Pose {
@@ -224,6 +253,25 @@ impl Problem<'_> {
             r.push(reach_weight * gap as f64);
         }
 
+        // Foot contact: each foot's lowest point in the image lies on the mask's bottom under that foot. The
+        // columns compared are those of the foot's sole (its points within a few pixels of its lowest), so the
+        // hem of a dress between the feet does not count.
+        for foot in self.feet.iter().filter(|_| !self.column_bottom.is_empty()) {
+            let points: Vec<Vec2> =
+                foot.heel.iter().chain(&foot.toes).map(|&v| cam.project(posed[v as usize]).0).collect();
+            let lowest = points.iter().map(|p| p.y).fold(f32::NEG_INFINITY, f32::max);
+            let sole = points.iter().filter(|p| p.y > lowest - SOLE_BAND_PX);
+            let (x0, x1) = sole.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
+            let columns = (x0.floor().max(0.0) as usize)..=(x1.ceil().min(w - 1.0).max(0.0) as usize);
+            let bottom = self.column_bottom.get(columns).into_iter().flatten().flatten().cloned().reduce(f32::max);
+            // Soft cap: a detector that put the ankles 40 px off (grey legs on a grey floor) is overruled, while a
+            // mask bottom far off pulls no harder than the cap.
+            let residual = bottom.map_or(0.0, |b| {
+                CONTACT_CAP_PX * ((lowest - b) / CONTACT_CAP_PX).tanh() / self.options.contact_sigma_px
+            });
+            r.push(residual as f64);
+        }
+
         // Depth of the sampled points facing the camera, where measured; points far off (the far side of the
         // body, other objects) are ignored rather than fought.
         if let Some(depth) = self.obs.depth.filter(|_| self.options.use_depth) {
@@ -256,14 +304,31 @@ impl Problem<'_> {
                 r.push(theta[SHAPE + ROOT + 3 * k + c] / *sigma as f64);
             }
         }
-        // Guests stand on both feet: a leg swung towards the camera looks much like a straight one from the front,
-        // so each foot's lowest point is held on the floor, not just the body's.
-        for foot in &self.feet {
-            let lowest = foot.iter().map(|&v| posed[v as usize].y).fold(f32::INFINITY, f32::min);
-            r.push(lowest as f64 / 0.01);
+        // Guests stand upright over their feet. A lean towards the camera (from the ankles, the hips or the legs'
+        // swing) hardly changes a frontal photo but moves the whole upper body in depth; measured, the fit leaned
+        // the dev guests 5-19 cm towards the camera at the head, so the hips, neck and head keep the stance's
+        // place in front of the feet within a few centimetres.
+        let leaned = self.upright_offsets(&shaped.skeleton, &pose);
+        for (now, stance) in leaned.iter().zip(&shaped.upright) {
+            r.push(((now - stance) / UPRIGHT_SIGMA_M) as f64);
+        }
+        // Guests stand on both feet, flat: a leg swung towards the camera looks much like a straight one from the
+        // front, so each foot's heel and toes are held on the floor, not just the body's lowest point (with only
+        // its lowest point held, a fitted foot tipped its toes 4.5 cm up and met the mask's bottom 10 cm in front
+        // of where the guest stood).
+        for part in self.feet.iter().flat_map(|foot| [&foot.heel, &foot.toes]) {
+            let lowest = part.iter().map(|&v| posed[v as usize].y).fold(f32::INFINITY, f32::min);
+            r.push(lowest as f64 / FLOOR_SIGMA_M);
         }
         r
     }
+}
+
+/// One foot's body vertices: those moved most by the foot bone (heel and arch) and by the toe bones.
+#[derive(Clone)]
+struct Foot {
+    heel: Vec<u32>,
+    toes: Vec<u32>,
 }
 
 /// 2D points binned into square cells, for nearest-point queries within a radius.
@@ -306,9 +371,12 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         return Err(Error::Invalid(format!("no person to fit: {} mask pixels, {detected} keypoints", obs.mask.area())));
     }
     let bones: Vec<usize> = POSED_BONES.iter().filter_map(|(name, _)| model.bone_index(name)).collect();
-    if bones.len() != POSED_BONES.len() {
+    let upright: Vec<usize> =
+        ["LeftFoot", "RightFoot", "Hips", "Neck", "Head"].iter().filter_map(|name| model.bone_index(name)).collect();
+    if bones.len() != POSED_BONES.len() || upright.len() != 5 {
         return Err(Error::Invalid("the body model lacks a bone the fit poses".into()));
     }
+    let upright_bones: [usize; 5] = upright.try_into().unwrap();
     let samples: Vec<u32> = (0..model.body_vertex_count as u32).step_by(4).collect();
     let (w, h) = (obs.mask.width as usize, obs.mask.height as usize);
     let mut boundary: Vec<Vec2> = (0..w * h)
@@ -332,17 +400,21 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
     let garment_px = options.garment_thickness_m * obs.camera.fy / distance;
     let reach_cap_px = (options.garment_reach_cap_m * obs.camera.fy / distance).max(1.0);
     let outside_distance = crate::matte::distance_to(&obs.mask.inside, obs.mask.width, obs.mask.height);
+    let column_bottom: Vec<Option<f32>> =
+        (0..w).map(|x| (0..h).rev().find(|&y| obs.mask.inside[y * w + x]).map(|y| y as f32 + 1.0)).collect();
     let feet = ["Left", "Right"].map(|side| {
-        (0..model.body_vertex_count as u32)
-            .filter(|&v| {
-                let name = &model.bones[model.dominant_bone(v as usize)].name;
-                name.contains(&format!("{side}Foot")) || name.contains(&format!("{side}Toe"))
-            })
-            .collect::<Vec<u32>>()
+        let moved_by = |part: &str| {
+            (0..model.body_vertex_count as u32)
+                .filter(|&v| model.bones[model.dominant_bone(v as usize)].name.contains(&format!("{side}{part}")))
+                .collect::<Vec<u32>>()
+        };
+        Foot { heel: moved_by("Foot"), toes: moved_by("Toe") }
     });
 
-    // Stage 1, keypoints and priors only: gets the limbs roughly right, where the silhouette terms alone would
-    // settle in a poor local minimum. Stage 2 adds the silhouette (and depth).
+    // Stage 1, keypoints, the feet's contact with the mask and the priors: gets the limbs and the guest's distance
+    // roughly right, where the silhouette terms alone would settle in a poor local minimum (and a guest whose
+    // ankles the detector put 40 px up the shins would stand 20 cm too far back). Stage 2 adds the silhouette
+    // (and depth).
     let mut theta = vec![0.0f64; PARAMS];
     theta[..SHAPE].fill(0.5);
     let keypoints_only = FitOptions { use_silhouette: false, use_depth: false, ..options.clone() };
@@ -357,6 +429,8 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         garment_px,
         reach_cap_px,
         feet: feet.clone(),
+        upright_bones,
+        column_bottom: column_bottom.clone(),
         cache: Default::default(),
     };
     let (theta, initial_cost, _, iterations1) = levenberg_marquardt(&stage1, theta, options.iterations);
@@ -371,6 +445,8 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         garment_px,
         reach_cap_px,
         feet,
+        upright_bones,
+        column_bottom,
         cache: Default::default(),
     };
     let (theta, _, final_cost, iterations2) = if options.use_silhouette || (options.use_depth && obs.depth.is_some()) {

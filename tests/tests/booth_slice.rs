@@ -58,6 +58,52 @@ fn booth_sessions_meet_the_mask_and_fit_limits() {
     assert!(mean <= 6.0, "mean joint error {mean} cm");
 }
 
+/// The detector put the ankle, heel and toe keypoints of dev guest 203 (grey trousers on a grey floor) 30-40 px up
+/// the shins, and the fit stood the guest 20 cm too far from the camera. Here the same happens on purpose: the
+/// feet's contact with the mask's bottom keeps the guest where they stand. At 3 m with the camera 1.1 m up, one
+/// mask row is about 0.9 cm of depth along the floor; 3 cm allows the row, the sole's shape and the fit's
+/// tolerance.
+#[test]
+fn foot_keypoints_moved_up_the_shins_do_not_move_the_guest_in_depth() {
+    use lifelike_core::fit::{FitObservation, FitOptions, fit_body};
+    let body = BodyModel::load_default().unwrap();
+    let models = lifelike_core::person::PersonModels::load_default().unwrap();
+    let mut booth = SimulatedBooth::new(&body, BoothConfig::new(11, CameraModel::Webcam720p));
+    let (plate, frame) = (booth.clean_plate().unwrap(), booth.grab().unwrap());
+    let camera = frame.intrinsics.camera(booth.camera().world_to_camera);
+    let input = lifelike_core::body_prior::BodyPriorInput {
+        photo: &frame.rgb,
+        clean_plate: Some(&plate.rgb),
+        depth: None,
+        camera,
+        texture_size: 64,
+    };
+    let prior = lifelike_core::body_prior::reconstruct(&models, &body, &input).unwrap();
+    let mut keypoints = lifelike_core::body_prior::keypoints_from_landmarks(&body, &prior.landmarks);
+    let mut moved = 0;
+    for (k, keypoint) in keypoints.iter_mut().enumerate() {
+        let name = &body.keypoints[k].name;
+        if let Some(keypoint) = keypoint.as_mut().filter(|_| ["ankle", "heel", "toe"].iter().any(|p| name.contains(p)))
+        {
+            keypoint.pixel.y -= 40.0;
+            moved += 1;
+        }
+    }
+    assert!(moved >= 4, "only {moved} foot keypoints detected");
+    let observation = FitObservation { camera, keypoints, mask: &prior.mask, depth: None };
+    let fit = fit_body(&body, &observation, &FitOptions::default()).unwrap();
+    let (truth, fitted) = (booth.subject().unwrap().joints(), fit.joints());
+    for foot in ["LeftFoot", "RightFoot"] {
+        let b = body.bone_index(foot).unwrap();
+        let dz = fitted[b].z - truth[b].z;
+        println!("{foot}: fitted {:.1} cm off in depth", 100.0 * dz);
+        assert!(dz.abs() <= 0.03, "{foot} {:.1} cm off in depth", 100.0 * dz);
+    }
+    let hips = body.bone_index("Hips").unwrap();
+    let dz = fitted[hips].z - truth[hips].z;
+    assert!(dz.abs() <= 0.04, "hips {:.1} cm off in depth", 100.0 * dz);
+}
+
 #[test]
 fn the_projected_texture_follows_the_guests_clothes() {
     let body = BodyModel::load_default().unwrap();
