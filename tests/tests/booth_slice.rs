@@ -16,7 +16,8 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 /// Full-resolution sessions, both cameras. Measured on seeds 11-20 (see the closing note): mask IoU
-/// 0.973-0.996, joint error 1.9-8.8 cm (mean 4.0), fitted body IoU 0.80-0.89.
+/// 0.973-0.996, fitted body IoU 0.80-0.89; joint error (webcam, `fit_bench`) 1.3-3.5 cm, mean 2.2, since the
+/// fit holds the feet on the mask's bottom (4.0 before); here 2.00, 2.55, 3.36, 1.58.
 #[test]
 fn booth_sessions_meet_the_mask_and_fit_limits() {
     let mut errors = Vec::new();
@@ -49,20 +50,22 @@ fn booth_sessions_meet_the_mask_and_fit_limits() {
         // i.e. 10-20% of the union, so IoU >= 0.78 is what a correct fit of the body under the clothes gives.
         assert!(s.fitted_body_iou >= 0.78, "seed {seed}: fitted body IoU {}", s.fitted_body_iou);
         // One photo leaves the distance of each joint from the camera uncertain: a keypoint off by 1 px moves a
-        // joint 0.3 cm sideways but several cm in depth, and detector keypoints differ from the mesh's by ~2 cm.
-        assert!(s.joint_error_cm <= 10.0, "seed {seed}: joint error {} cm", s.joint_error_cm);
+        // joint 0.3 cm sideways but about 1 cm in depth, and detector keypoints differ from the mesh's by ~2 cm.
+        // The bar for the worst guest.
+        assert!(s.joint_error_cm <= 5.0, "seed {seed}: joint error {} cm", s.joint_error_cm);
         errors.push(s.joint_error_cm);
         assert!(validate_glb(&report.session.glb).map(|r| r.errors == 0 && r.warnings == 0).unwrap_or(false));
     }
     let mean = errors.iter().sum::<f32>() / errors.len() as f32;
-    assert!(mean <= 6.0, "mean joint error {mean} cm");
+    // The bar for the mean is 2.5 cm over ten guests; four guests carry more chance, so 3.0.
+    assert!(mean <= 3.0, "mean joint error {mean} cm");
 }
 
 /// The detector put the ankle, heel and toe keypoints of dev guest 203 (grey trousers on a grey floor) 30-40 px up
-/// the shins, and the fit stood the guest 20 cm too far from the camera. Here the same happens on purpose: the
+/// the shins, and the fit stood the guest 11-23 cm too far from the camera. Here the same happens on purpose: the
 /// feet's contact with the mask's bottom keeps the guest where they stand. At 3 m with the camera 1.1 m up, one
-/// mask row is about 0.9 cm of depth along the floor; 3 cm allows the row, the sole's shape and the fit's
-/// tolerance.
+/// mask row is about 0.9 cm of depth along the floor; the contact (1 px) and the moved keypoints (about 6 px
+/// each, three a foot, plus the knees) settle a few rows apart, so 5 cm (the unmoved fit: within 1 cm).
 #[test]
 fn foot_keypoints_moved_up_the_shins_do_not_move_the_guest_in_depth() {
     use lifelike_core::fit::{FitObservation, FitOptions, fit_body};
@@ -93,15 +96,17 @@ fn foot_keypoints_moved_up_the_shins_do_not_move_the_guest_in_depth() {
     let observation = FitObservation { camera, keypoints, mask: &prior.mask, depth: None };
     let fit = fit_body(&body, &observation, &FitOptions::default()).unwrap();
     let (truth, fitted) = (booth.subject().unwrap().joints(), fit.joints());
-    for foot in ["LeftFoot", "RightFoot"] {
-        let b = body.bone_index(foot).unwrap();
-        let dz = fitted[b].z - truth[b].z;
-        println!("{foot}: fitted {:.1} cm off in depth", 100.0 * dz);
-        assert!(dz.abs() <= 0.03, "{foot} {:.1} cm off in depth", 100.0 * dz);
+    let off: Vec<(&str, f32)> = ["LeftFoot", "RightFoot", "Hips"]
+        .into_iter()
+        .map(|joint| {
+            let b = body.bone_index(joint).unwrap();
+            (joint, fitted[b].z - truth[b].z)
+        })
+        .collect();
+    println!("off in depth: {off:?}");
+    for (joint, dz) in off {
+        assert!(dz.abs() <= 0.05, "{joint} {:.1} cm off in depth", 100.0 * dz);
     }
-    let hips = body.bone_index("Hips").unwrap();
-    let dz = fitted[hips].z - truth[hips].z;
-    assert!(dz.abs() <= 0.04, "hips {:.1} cm off in depth", 100.0 * dz);
 }
 
 #[test]
