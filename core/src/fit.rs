@@ -256,7 +256,7 @@ impl Problem<'_> {
         // Foot contact: each foot's lowest point in the image lies on the mask's bottom under that foot. The
         // columns compared are those of the foot's sole (its points within a few pixels of its lowest), so the
         // hem of a dress between the feet does not count.
-        for foot in self.feet.iter().filter(|_| !self.column_bottom.is_empty()) {
+        for foot in &self.feet {
             let points: Vec<Vec2> =
                 foot.heel.iter().chain(&foot.toes).map(|&v| cam.project(posed[v as usize]).0).collect();
             let lowest = points.iter().map(|p| p.y).fold(f32::NEG_INFINITY, f32::max);

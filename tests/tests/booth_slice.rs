@@ -61,6 +61,28 @@ fn booth_sessions_meet_the_mask_and_fit_limits() {
     assert!(mean <= 3.0, "mean joint error {mean} cm");
 }
 
+/// The webcam guest of `seed` photographed in the simulated booth (clean plate, then the photo), and the
+/// body-prior reconstruction of that photo.
+fn photographed(
+    body: &BodyModel,
+    seed: u64,
+    texture_size: u32,
+) -> (SimulatedBooth, lifelike_core::camera::Camera, lifelike_core::body_prior::BodyPrior) {
+    let models = lifelike_core::person::PersonModels::load_default().unwrap();
+    let mut booth = SimulatedBooth::new(body, BoothConfig::new(seed, CameraModel::Webcam720p));
+    let (plate, frame) = (booth.clean_plate().unwrap(), booth.grab().unwrap());
+    let camera = frame.intrinsics.camera(booth.camera().world_to_camera);
+    let input = lifelike_core::body_prior::BodyPriorInput {
+        photo: &frame.rgb,
+        clean_plate: Some(&plate.rgb),
+        depth: None,
+        camera,
+        texture_size,
+    };
+    let prior = lifelike_core::body_prior::reconstruct(&models, body, &input).unwrap();
+    (booth, camera, prior)
+}
+
 /// The detector put the ankle, heel and toe keypoints of dev guest 203 (grey trousers on a grey floor) 30-40 px up
 /// the shins, and the fit stood the guest 11-23 cm too far from the camera. Here the same happens on purpose: the
 /// feet's contact with the mask's bottom keeps the guest where they stand. At 3 m with the camera 1.1 m up, one
@@ -70,18 +92,7 @@ fn booth_sessions_meet_the_mask_and_fit_limits() {
 fn foot_keypoints_moved_up_the_shins_do_not_move_the_guest_in_depth() {
     use lifelike_core::fit::{FitObservation, FitOptions, fit_body};
     let body = BodyModel::load_default().unwrap();
-    let models = lifelike_core::person::PersonModels::load_default().unwrap();
-    let mut booth = SimulatedBooth::new(&body, BoothConfig::new(11, CameraModel::Webcam720p));
-    let (plate, frame) = (booth.clean_plate().unwrap(), booth.grab().unwrap());
-    let camera = frame.intrinsics.camera(booth.camera().world_to_camera);
-    let input = lifelike_core::body_prior::BodyPriorInput {
-        photo: &frame.rgb,
-        clean_plate: Some(&plate.rgb),
-        depth: None,
-        camera,
-        texture_size: 64,
-    };
-    let prior = lifelike_core::body_prior::reconstruct(&models, &body, &input).unwrap();
+    let (booth, camera, prior) = photographed(&body, 11, 64);
     let mut keypoints = lifelike_core::body_prior::keypoints_from_landmarks(&body, &prior.landmarks);
     let mut moved = 0;
     for (k, keypoint) in keypoints.iter_mut().enumerate() {
@@ -112,18 +123,7 @@ fn foot_keypoints_moved_up_the_shins_do_not_move_the_guest_in_depth() {
 #[test]
 fn the_projected_texture_follows_the_guests_clothes() {
     let body = BodyModel::load_default().unwrap();
-    let models = lifelike_core::person::PersonModels::load_default().unwrap();
-    let mut booth = SimulatedBooth::new(&body, BoothConfig::new(15, CameraModel::Webcam720p));
-    let (plate, frame) = (booth.clean_plate().unwrap(), booth.grab().unwrap());
-    let camera = frame.intrinsics.camera(booth.camera().world_to_camera);
-    let input = lifelike_core::body_prior::BodyPriorInput {
-        photo: &frame.rgb,
-        clean_plate: Some(&plate.rgb),
-        depth: None,
-        camera,
-        texture_size: 256,
-    };
-    let result = lifelike_core::body_prior::reconstruct(&models, &body, &input).unwrap();
+    let (booth, _, result) = photographed(&body, 15, 256);
     // A frontal photo sees a little under half of the body's surface.
     assert!((0.3..0.65).contains(&result.texture.seen_fraction), "seen {}", result.texture.seen_fraction);
     // Same UV layout as the simulator's albedo: the projected colours correlate with the true ones (the photo
