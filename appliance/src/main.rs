@@ -16,7 +16,7 @@ const USAGE: &str = "usage:
   lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
                 [--min-height M] [--max-height M]
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
-                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap]
+                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap] [--no-hanging]
                 [--texture booth|direct|paper|ci|off] [--light known|estimated|none]
   lifelike kiosk [--config FILE] [--camera sim|v4l2|depthai] [--profile booth|small] [--auto-guests N] [--dir DIR]
                 [--summary FILE] [--geometry booth|ci|off] [--controller none|hid|simulated]
@@ -125,6 +125,7 @@ const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photograp
   --geometry booth|paper|ci|off   the geometry stage's profile
   --no-depth, --no-thickness      switch a signal of the geometry stage off
   --gap                           switch the prior's gap hull on
+  --no-hanging                    switch the prior's hanging garment (skirt, dress, long coat) off
   --texture booth|direct|paper|ci|off   the texture stage's profile (off: the body's projected texture;
                                   direct: no Ψ_c, the de-lit photo and the continuation baked as they are)
   --light known|estimated|none    de-light with the simulated booth's light (default), one estimated from the
@@ -198,6 +199,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--no-depth" => options.signals.depth = false,
             "--no-thickness" => options.signals.prior_thickness = false,
             "--gap" => options.signals.gap_hull = true,
+            "--no-hanging" => options.signals.hanging_garment = false,
             "--texture" => texture = Some(value()?),
             "--light" => {
                 options.lighting = match value()?.as_str() {

@@ -100,8 +100,14 @@ pub fn reconstruct(
     let outcome = reconstruct_geometry(&geometry_input, profile).and_then(|g| {
         timings.push(("geometry stage", t.elapsed()));
         let t = Instant::now();
-        let avatar =
-            extract::clothed_avatar(body, &prior.fit, &g.positions, &g.triangles, prior.texture.albedo.clone());
+        let avatar = extract::clothed_avatar(
+            body,
+            &prior.fit,
+            &g.positions,
+            &g.triangles,
+            g.hanging.as_ref(),
+            prior.texture.albedo.clone(),
+        );
         timings.push(("rig clothed surface", t.elapsed()));
         avatar.map(|a| (g, a))
     });

@@ -7,6 +7,7 @@ use lifelike_core::body_prior::BodyPriorInput;
 use lifelike_core::dmtet::Topology;
 use lifelike_core::eval::{MIN_SAMPLES, Surface, surface_distances};
 use lifelike_core::frame::FrameSource;
+use lifelike_core::geometry::prior::clothed_prior;
 use lifelike_core::geometry::{GeometryInput, GeometryProfile, Signals, reconstruct_geometry};
 use lifelike_core::matte::PersonMask;
 use lifelike_core::person::PersonModels;
@@ -92,17 +93,16 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
     assert!((5_000..=60_000).contains(&clothed.triangles.len()), "{} triangles", clothed.triangles.len());
 
     // Closer to the truth than the naked fitted body it started from. The ci grid (4.2 cm cubes, 90 steps) and
-    // the single front view bound what it reaches: measured 2.54 cm against the naked body's 4.10 cm on this
-    // guest since the fit stands the guest at the right distance (3.85 against 4.62 before); the limit is that
-    // with a 10% margin. (The skirt's depth and the gap between the legs are what it
-    // misses: the prior thickens each leg, see the closing note.)
+    // the single front view bound what it reaches: measured 2.17 cm against the naked body's 4.10 cm on this
+    // guest since the prior hangs the skirt from the hips round both legs (2.54 with two thickened legs, 3.85
+    // before the fit stood the guest at the right distance); the limit is that with a 10% margin.
     let truth = booth.ground_truth();
     let ours = chamfer_cm(truth.mesh, &clothed.positions, &clothed.triangles);
     let fitted = &run.prior.fit.posed_vertices[..body().body_vertex_count];
     let naked = chamfer_cm(truth.mesh, fitted, &body().triangles);
     println!("Chamfer: geometry stage {ours:.2} cm, fitted body {naked:.2} cm");
     assert!(ours < naked, "the clothed surface ({ours:.2} cm) must beat the naked body ({naked:.2} cm)");
-    assert!(ours <= 2.8, "Chamfer {ours:.2} cm");
+    assert!(ours <= 2.4, "Chamfer {ours:.2} cm");
 
     // Every frame of every clip keeps the edges near their rest length: the transferred weights are smooth, so
     // nothing tears between the legs or at the armpits. Measured as the share of edges (3 mm and longer; marching
@@ -117,7 +117,8 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
     );
     // Measured 0.19% against the body's 0.056% with the earlier fit, 0.22% against 0.031% with today's (the
     // procedural walk strains the crotch of both; the fitted shape moves the body's own share, the skirt's stays
-    // near 0.2%). The bound: 8x the body's share, and never more than 0.3%.
+    // near 0.2%); 0.28% once the skirt was one solid round both legs, 0.22% with the hips carrying half of it
+    // off the legs. The bound: 8x the body's share, and never more than 0.3%.
     assert!(
         ours <= (8.0 * body_share).min(0.003),
         "{:.3}% of the clothed avatar's edge-frames stretch past 2x (body prior {:.3}%)",
@@ -130,6 +131,43 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
     std::fs::write(&path, run.avatar.to_glb("clothed").unwrap()).unwrap();
     let v = validate_glb(&path).unwrap();
     assert!(v.errors == 0 && v.warnings == 0, "{v}");
+}
+
+#[test]
+fn a_hanging_garment_is_found_under_skirts_and_dresses_with_its_hem_and_not_under_trousers() {
+    // The prior's hanging garment stands in for two thickened legs only where the mask joins the legs below
+    // the crotch. Its hem is the lowest joined row taken at the garment's front; the simulator's hem is the
+    // skirt tube's lowest ring. Measured 1.7-2.7 cm low (the matte's segmentation, upsampled from its model's
+    // input, joins the legs for two or three rows under the hem; at 640x360 a row is about 0.8 cm at the guest).
+    // Tolerance 4 cm: that bias and one more row each side.
+    for (seed, wardrobe, hangs) in [
+        (102, Wardrobe::Skirt, true),
+        (103, Wardrobe::Dress, true),
+        (311, Wardrobe::Skirt, true),
+        (104, Wardrobe::LooseTrousers, false),
+        (105, Wardrobe::Fitted, false),
+    ] {
+        let mut b = booth(seed, wardrobe);
+        let r = run(&mut b, None);
+        let prior = clothed_prior(body(), &r.prior.fit, b.camera(), &r.prior.mask, true);
+        let truth = b.ground_truth();
+        let subject = truth.subject.expect("a simulated guest");
+        let truth_hem =
+            subject.garments.iter().flat_map(|g| g.positions.iter().map(|p| p.y)).fold(f32::INFINITY, f32::min);
+        let found = prior.hanging.as_ref().map(|g| g.hem_height());
+        println!("seed {seed} {}: hem found {found:?}, truth {truth_hem:.3}", wardrobe.name());
+        assert_eq!(found.is_some(), hangs, "seed {seed} {}: hanging garment {found:?}", wardrobe.name());
+        if let Some(hem) = found {
+            assert!((hem - truth_hem).abs() <= 0.04, "seed {seed}: hem at {hem:.3} m, truth {truth_hem:.3} m");
+            // The legs under it are skin: the garment's solid, not the legs, carries the thickness.
+            let garment = prior.hanging.as_ref().unwrap();
+            let thighs_inside = (0..body().body_vertex_count)
+                .filter(|&v| body().bones[body().dominant_bone(v)].name.contains("UpLeg"))
+                .filter(|&v| garment.signed_distance(r.prior.fit.posed_vertices[v]) < 0.0)
+                .collect::<Vec<_>>();
+            assert!(!thighs_inside.is_empty() && thighs_inside.iter().all(|&v| prior.thickness[v] == 0.0));
+        }
+    }
 }
 
 #[test]

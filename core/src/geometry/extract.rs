@@ -18,6 +18,7 @@ use crate::dmtet::{Topology, decimate};
 use crate::error::{Error, Result};
 use crate::eval::surface::{Surface, SurfaceIndex};
 use crate::fit::FitResult;
+use crate::geometry::prior::HangingGarment;
 use crate::image::LinearImage;
 use crate::mesh::{SkinnedMesh, vertex_normals};
 use crate::topology::EdgeTable;
@@ -94,6 +95,11 @@ const KERNEL_MIN: f32 = 0.025;
 const KERNEL_MAX: f32 = 0.15;
 /// Distance from the body at which a vertex's weights are smoothed fully (metres).
 const FULL_SMOOTHING_AT: f32 = 0.05;
+/// Share of a hanging garment the hips carry far off the legs, and the distance from the skin over which that
+/// share ramps up from nothing (metres).
+const HIPS_CARRY: f32 = 0.5;
+const HIPS_CARRY_FROM: f32 = 0.01;
+const HIPS_CARRY_RAMP: f32 = 0.05;
 /// A triangle whose transferred UVs span more than this (UV units) straddles a seam.
 const SEAM_UV_SPAN: f32 = 0.05;
 
@@ -111,6 +117,7 @@ pub fn clothed_avatar(
     fit: &FitResult,
     positions: &[Vec3],
     triangles: &[[u32; 3]],
+    hanging: Option<&HangingGarment>,
     albedo: LinearImage,
 ) -> Result<ClothedAvatar> {
     let nb = body.body_vertex_count;
@@ -184,6 +191,17 @@ pub fn clothed_avatar(
             }
         }
     });
+    if let (Some(garment), Some(hips)) = (hanging, body.bone_index("Hips")) {
+        // A hanging garment hangs from the hips: off the legs (between them, its flared back) the hips carry up
+        // to half of it, so a stride swings it by less than the legs and the cloth between them stretches less.
+        dense.par_chunks_mut(bones).zip(positions.par_iter().zip(&closest)).for_each(|(row, (&p, &(_, _, d)))| {
+            if garment.covers_height(p.y) {
+                let share = HIPS_CARRY * ((d - HIPS_CARRY_FROM) / HIPS_CARRY_RAMP).clamp(0.0, 1.0);
+                row.iter_mut().for_each(|x| *x *= 1.0 - share);
+                row[hips] += share;
+            }
+        });
+    }
     let edges = EdgeTable::of(triangles).edges;
     let alpha: Vec<f32> =
         closest.iter().map(|&(_, _, d)| 0.5 * (0.2 + 0.8 * (d / FULL_SMOOTHING_AT).min(1.0))).collect();

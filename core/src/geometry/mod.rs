@@ -182,11 +182,14 @@ pub struct Signals {
     /// dresses the thickened legs already cover most of the gap (40-480 px of it left) and the hull's depth range
     /// cost 0.1-0.5 cm Chamfer (`lifelike eval --gap`).
     pub gap_hull: bool,
+    /// The prior's hanging garment (a skirt, dress or long coat the mask joins round both legs: one solid from
+    /// the hips, [`prior::HangingGarment`]), in place of two thickened legs.
+    pub hanging_garment: bool,
 }
 
 impl Default for Signals {
     fn default() -> Self {
-        Signals { mask: true, depth: true, prior_thickness: true, gap_hull: false }
+        Signals { mask: true, depth: true, prior_thickness: true, gap_hull: false, hanging_garment: true }
     }
 }
 
@@ -238,6 +241,8 @@ pub struct GeometryReport {
     pub field_points: [u64; 2],
     /// Mask pixels (render resolution) filled by the gap hull of the prior.
     pub gap_pixels: usize,
+    /// Height of the prior's hanging garment's hem (world metres), when the photo shows one.
+    pub hanging_hem: Option<f32>,
     pub stopped_by_time: bool,
     pub timings: Vec<(&'static str, Duration)>,
 }
@@ -255,6 +260,8 @@ impl GeometryReport {
 pub struct ClothedGeometry {
     pub positions: Vec<Vec3>,
     pub triangles: Vec<[u32; 3]>,
+    /// The prior's hanging garment, when the photo showed one (the rig lets the hips carry part of it).
+    pub hanging: Option<prior::HangingGarment>,
     pub report: GeometryReport,
 }
 
@@ -589,8 +596,12 @@ pub fn reconstruct_geometry_guided(
 
     // The clothed prior, the unit frame, the shell and the grid.
     let t = Instant::now();
-    let prior = prior::clothed_prior(body, input.fit, &input.camera, input.mask, input.signals.prior_thickness);
+    let mut prior = prior::clothed_prior(body, input.fit, &input.camera, input.mask, input.signals.prior_thickness);
+    if !input.signals.hanging_garment {
+        prior.hanging = None;
+    }
     report.prior_measurements = prior.measured;
+    report.hanging_hem = prior.hanging.as_ref().map(|g| g.hem_height());
     let frame_unit = UnitFrame::of(&input.fit.posed_vertices[..nb])?;
     let body_unit: Vec<Vec3> = input.fit.posed_vertices[..nb].iter().map(|&p| frame_unit.to_unit(p)).collect();
     let prior_unit: Vec<Vec3> = prior.positions.iter().map(|&p| frame_unit.to_unit(p)).collect();
@@ -601,7 +612,7 @@ pub fn reconstruct_geometry_guided(
         .gap_hull
         .then(|| prior::GapHull::new(&view.camera, &view.mask_bool, &prior.positions, &body.triangles));
     report.gap_pixels = gap.as_ref().map_or(0, |g| g.gap_pixels);
-    // The prior's SDF (unit space): the thickened body united with the gap hull.
+    // The prior's SDF (unit space): the thickened body united with the gap hull and the hanging garment.
     let prior_at = |points: &[Vec3]| -> Vec<f32> {
         let mut s = prior_sdf.signed_distances(points);
         if let Some(g) = &gap {
@@ -609,10 +620,21 @@ pub fn reconstruct_geometry_guided(
                 *s = s.min(g.signed_distance(frame_unit.to_metres(u)) * frame_unit.scale);
             }
         }
+        if let Some(g) = &prior.hanging {
+            for (s, &u) in s.iter_mut().zip(points) {
+                *s = s.min(g.signed_distance(frame_unit.to_metres(u)) * frame_unit.scale);
+            }
+        }
         s
     };
     let (lo, hi) = body_unit.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)));
-    let max_thickness = prior.thickness.iter().copied().fold(0.0f32, f32::max) * frame_unit.scale;
+    let mut max_thickness = prior.thickness.iter().copied().fold(0.0f32, f32::max) * frame_unit.scale;
+    if let Some(g) = &prior.hanging {
+        // The shell must hold the garment's solid, which stands further off the legs than any thickness.
+        let points: Vec<Vec3> = g.surface_points(24).into_iter().map(|p| frame_unit.to_unit(p)).collect();
+        let reach = body_sdf.signed_distances(&points).into_iter().fold(0.0f32, f32::max);
+        max_thickness = max_thickness.max(reach.min(2.0 * prior::MAX_THICKNESS * frame_unit.scale));
+    }
     let h = profile.grid_spacing;
     let shell = outer_shell(&body_sdf, lo, hi, SHELL_OFFSET + max_thickness, (1.5 * h).max(0.02), SHELL_DECIMATE)?;
     let shell_sdf = MeshSdf::new(&shell.mesh.positions, &shell.mesh.triangles)?;
@@ -817,5 +839,5 @@ pub fn reconstruct_geometry_guided(
     let (positions, triangles) = extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles)?;
     report.triangles = triangles.len();
     report.timings.push(("extract", t.elapsed()));
-    Ok(ClothedGeometry { positions, triangles, report })
+    Ok(ClothedGeometry { positions, triangles, hanging: prior.hanging, report })
 }

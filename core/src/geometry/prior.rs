@@ -32,6 +32,8 @@ pub struct ClothedPrior {
     pub thickness: Vec<f32>,
     /// How many silhouette vertices measured a thickness.
     pub measured: usize,
+    /// A skirt, dress or long coat the mask shows round both legs; united with `positions`' solid.
+    pub hanging: Option<HangingGarment>,
 }
 
 /// The thickened body for the fitted pose; `thickness_from_silhouette` off gives the naked fitted body.
@@ -46,7 +48,7 @@ pub fn clothed_prior(
     let posed = &fit.posed_vertices[..n];
     let normals = vertex_normals(posed, &body.triangles);
     if !thickness_from_silhouette {
-        return ClothedPrior { positions: posed.to_vec(), thickness: vec![0.0; n], measured: 0 };
+        return ClothedPrior { positions: posed.to_vec(), thickness: vec![0.0; n], measured: 0, hanging: None };
     }
     let raster = rasterize_parallel(camera, posed, &body.triangles);
     let (w, h) = (camera.width as i32, camera.height as i32);
@@ -135,8 +137,203 @@ pub fn clothed_prior(
             }
         }
     }
+    let hanging = HangingGarment::find(body, fit, camera, mask, &|x, y| covered(x as i32, y as i32));
+    if let Some(garment) = &hanging {
+        // Under a hanging garment the legs are skin: the thickness their outer sides measured is the garment's,
+        // which the garment's solid carries round both legs; thickened legs would bulge through its back.
+        for v in 0..n {
+            if is_leg(&body.bones[body.dominant_bone(v)].name) && garment.signed_distance(posed[v]) < 0.0 {
+                thickness[v] = 0.0;
+            }
+        }
+    }
     let positions = (0..n).map(|v| posed[v] + normals[v] * thickness[v]).collect();
-    ClothedPrior { positions, thickness, measured }
+    ClothedPrior { positions, thickness, measured, hanging }
+}
+
+/// The world point at pixel (u, v) and camera depth `depth`.
+fn unproject(camera: &Camera, u: f32, v: f32, depth: f32) -> Vec3 {
+    let in_camera = Vec3::new((u - camera.cx) * depth / camera.fx, (v - camera.cy) * depth / camera.fy, depth);
+    camera.world_to_camera.inverse().transform_point3(in_camera)
+}
+
+fn is_leg(bone: &str) -> bool {
+    bone.contains("UpLeg") || bone.ends_with("Leg")
+}
+
+/// Shortest drop below the crotch that counts as a garment hanging round both legs (metres): a mask joined
+/// between the thighs just below the crotch is the thighs touching, or loose trousers' seat.
+const MIN_HANGING_DROP: f32 = 0.10;
+
+/// A skirt, a dress or a long coat: where the person mask joins the legs below the crotch while the fitted legs
+/// leave a gap, the garment hangs from the hips round both legs, not round each. Its solid is stacked horizontal
+/// ellipses, one per image row from the crotch to the hem: the mask's width across, and in depth the hips' own
+/// depth grown by as much as the garment has flared sideways since the crotch (a hanging garment flares all
+/// round, and the camera sees only its sides). The centre stays under the hips: it hangs, it does not follow
+/// the legs.
+#[derive(Clone, Debug)]
+pub struct HangingGarment {
+    /// Per image row, crotch first: the cross-section's world height, centre and half-extents (metres).
+    sections: Vec<Section>,
+    /// World height of the hem (the garment's bottom edge).
+    hem: f32,
+    /// Horizontal unit axes of the cross-sections: across the image, and away from the camera.
+    across: Vec3,
+    away: Vec3,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Section {
+    height: f32,
+    centre: Vec3,
+    half_width: f32,
+    half_depth: f32,
+}
+
+impl HangingGarment {
+    fn find(
+        body: &BodyModel,
+        fit: &FitResult,
+        camera: &Camera,
+        mask: &PersonMask,
+        body_covers: &dyn Fn(u32, u32) -> bool,
+    ) -> Option<HangingGarment> {
+        let joints = fit.joints();
+        let joint = |name: &str| body.bone_index(name).map(|i| joints[i]);
+        let (hip_l, knee_l, ankle_l) = (joint("LeftUpLeg")?, joint("LeftLeg")?, joint("LeftFoot")?);
+        let (hip_r, knee_r, ankle_r) = (joint("RightUpLeg")?, joint("RightLeg")?, joint("RightFoot")?);
+        let camera_to_world = camera.world_to_camera.inverse();
+        let horizontal = |v: Vec3| Vec3::new(v.x, 0.0, v.z).try_normalize();
+        let away = horizontal(camera_to_world.transform_vector3(Vec3::Z))?;
+        let across = horizontal(camera_to_world.transform_vector3(Vec3::X))?;
+        let (w, h) = (mask.width, mask.height);
+        let in_mask = |x: i32, y: i32| {
+            x >= 0 && y >= 0 && (x as u32) < w && (y as u32) < h && mask.inside[(y as u32 * w + x as u32) as usize]
+        };
+
+        // The hips' cross-section: depth extent of the pelvis and thighs' tops (arms hang at this height too).
+        let crotch_height =
+            0.5 * (hip_l.y + hip_r.y) - 0.25 * ((hip_l - knee_l).length() + (hip_r - knee_r).length()) * 0.5;
+        let posed = &fit.posed_vertices[..body.body_vertex_count];
+        let (mut near, mut far) = (f32::INFINITY, f32::NEG_INFINITY);
+        for (v, p) in posed.iter().enumerate() {
+            let bone = &body.bones[body.dominant_bone(v)].name;
+            if (bone == "Hips" || bone.contains("UpLeg")) && (p.y - crotch_height).abs() < 0.04 {
+                let d = p.dot(away);
+                near = near.min(d);
+                far = far.max(d);
+            }
+        }
+        if !near.is_finite() || far <= near {
+            return None;
+        }
+        let (hip_centre_depth, hip_half_depth) = (0.5 * (near + far), 0.5 * (far - near));
+
+        // Down the legs' midline, a point per few millimetres; each new image row it meets is one section.
+        let along = |a: Vec3, b: Vec3, c: Vec3, y: f32| -> Vec3 {
+            if y >= b.y {
+                a.lerp(b, ((a.y - y) / (a.y - b.y).max(1e-4)).clamp(0.0, 1.0))
+            } else {
+                b.lerp(c, ((b.y - y) / (b.y - c.y).max(1e-4)).clamp(0.0, 1.0))
+            }
+        };
+        let bottom = ankle_l.y.max(ankle_r.y);
+        let mut sections: Vec<Section> = Vec::new();
+        let mut last_row = i32::MIN;
+        let mut uncovered_rows = 0;
+        let mut hem_row = 0;
+        let mut y = crotch_height;
+        while y > bottom {
+            let mid = 0.5 * (along(hip_l, knee_l, ankle_l, y) + along(hip_r, knee_r, ankle_r, y));
+            y -= 0.003;
+            let (px, z) = camera.project(mid);
+            let (x, row) = (px.x.floor() as i32, px.y.floor() as i32);
+            if z <= 0.0 || row == last_row {
+                continue;
+            }
+            last_row = row;
+            if !in_mask(x, row) {
+                break; // the hem (or no garment at all)
+            }
+            if !body_covers(x as u32, row as u32) {
+                uncovered_rows += 1;
+            }
+            let (mut left, mut right) = (x, x);
+            while in_mask(left - 1, row) {
+                left -= 1;
+            }
+            while in_mask(right + 1, row) {
+                right += 1;
+            }
+            // Both mask edges at the hips' depth: the garment's sides are where it is widest.
+            let under_hips = mid + away * (hip_centre_depth - mid.dot(away));
+            let depth = camera.project(under_hips).1;
+            let v = row as f32 + 0.5;
+            let (l, r) = (unproject(camera, left as f32, v, depth), unproject(camera, right as f32 + 1.0, v, depth));
+            hem_row = row;
+            let centre = 0.5 * (l + r);
+            let centre = centre + away * (hip_centre_depth - centre.dot(away));
+            sections.push(Section {
+                height: centre.y,
+                centre,
+                half_width: 0.5 * (r - l).dot(across).abs(),
+                half_depth: 0.0,
+            });
+        }
+        let drop = sections.first().zip(sections.last()).map_or(0.0, |(a, b)| a.height - b.height);
+        // The fitted legs must leave a real gap the mask fills (else the body already explains the mask).
+        if drop < MIN_HANGING_DROP || (uncovered_rows as f32) < 0.5 * sections.len() as f32 {
+            return None;
+        }
+        let top_half_width = sections[0].half_width;
+        for s in &mut sections {
+            s.half_depth = hip_half_depth + (s.half_width - top_half_width).max(0.0);
+        }
+        // The lowest row shows the hem's front, nearer the camera than the sides: seen from above the hem, taken
+        // at the sides' depth it would read a few centimetres low.
+        let last = sections[sections.len() - 1];
+        let (front, front_depth) = camera.project(last.centre - away * last.half_depth);
+        let hem = unproject(camera, front.x, (hem_row + 1) as f32, front_depth).y;
+        Some(HangingGarment { sections, hem, across, away })
+    }
+
+    /// Whether `y` lies between the crotch and the hem.
+    pub fn covers_height(&self, y: f32) -> bool {
+        y <= self.sections[0].height && y >= self.hem
+    }
+
+    /// World height of the hem.
+    pub fn hem_height(&self) -> f32 {
+        self.hem
+    }
+
+    /// Approximate signed distance (metres) to the garment's solid: negative inside.
+    pub fn signed_distance(&self, p: Vec3) -> f32 {
+        let vertical = (p.y - self.sections[0].height).max(self.hem - p.y);
+        // Sections run downwards; the one nearest in height holds the ellipse.
+        let k = self.sections.partition_point(|s| s.height > p.y).min(self.sections.len() - 1);
+        let s = self.sections[k];
+        let d = p - s.centre;
+        let (u, v) = (d.dot(self.across), d.dot(self.away));
+        let (a, b) = (s.half_width.max(1e-3), s.half_depth.max(1e-3));
+        // First-order distance to the ellipse from its implicit form f = (u/a)^2 + (v/b)^2 - 1.
+        let f = (u / a).powi(2) + (v / b).powi(2) - 1.0;
+        let grad = 2.0 * Vec2::new(u / (a * a), v / (b * b)).length();
+        let lateral = if grad > 1e-6 { f / grad } else { -a.min(b) };
+        lateral.max(vertical)
+    }
+
+    /// Points on the garment's surface (for the shell's reach), `per_section` round each cross-section.
+    pub fn surface_points(&self, per_section: usize) -> Vec<Vec3> {
+        let mut points = Vec::with_capacity(self.sections.len() * per_section);
+        for s in &self.sections {
+            for k in 0..per_section {
+                let t = std::f32::consts::TAU * k as f32 / per_section as f32;
+                points.push(s.centre + self.across * (s.half_width * t.cos()) + self.away * (s.half_depth * t.sin()));
+            }
+        }
+        points
+    }
 }
 
 /// Vertex -> (dominant bone, slice along that bone in the fitted pose).
