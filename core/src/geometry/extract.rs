@@ -25,11 +25,13 @@ use crate::topology::EdgeTable;
 use glam::{Affine3A, Mat3A, Vec2, Vec3, Vec3A};
 use rayon::prelude::*;
 
-/// The largest connected component, decimated to `max_triangles`; an error unless closed and 2-manifold.
+/// The largest connected component, smoothed by `smoothing` Taubin passes, decimated to `max_triangles`; an
+/// error unless closed and 2-manifold.
 pub fn clean_surface(
     positions: &[Vec3],
     triangles: &[[u32; 3]],
     max_triangles: usize,
+    smoothing: usize,
 ) -> Result<(Vec<Vec3>, Vec<[u32; 3]>)> {
     if triangles.is_empty() {
         return Err(Error::Invalid("geometry stage: the extracted surface is empty".into()));
@@ -74,6 +76,7 @@ pub fn clean_surface(
             })
         })
         .collect();
+    taubin_smooth(&mut kept_positions, &kept, smoothing);
     let (positions, triangles) = if kept.len() > max_triangles {
         decimate(&kept_positions, &kept, max_triangles)?
     } else {
@@ -86,6 +89,37 @@ pub fn clean_surface(
         )));
     }
     Ok((positions, triangles))
+}
+
+/// Taubin's lambda|mu smoothing (uniform weights): a shrinking step then an inflating one, so the surface loses
+/// its high frequencies without losing volume.
+fn taubin_smooth(positions: &mut [Vec3], triangles: &[[u32; 3]], passes: usize) {
+    const LAMBDA: f32 = 0.5;
+    const MU: f32 = -0.53;
+    if passes == 0 {
+        return;
+    }
+    let edges = EdgeTable::of(triangles).edges;
+    let mut sum = vec![Vec3::ZERO; positions.len()];
+    let mut count = vec![0u32; positions.len()];
+    for _ in 0..passes {
+        for factor in [LAMBDA, MU] {
+            sum.iter_mut().for_each(|s| *s = Vec3::ZERO);
+            count.iter_mut().for_each(|c| *c = 0);
+            for &[a, b] in &edges {
+                let (a, b) = (a as usize, b as usize);
+                sum[a] += positions[b];
+                sum[b] += positions[a];
+                count[a] += 1;
+                count[b] += 1;
+            }
+            for (v, p) in positions.iter_mut().enumerate() {
+                if count[v] > 0 {
+                    *p += factor * (sum[v] / count[v] as f32 - *p);
+                }
+            }
+        }
+    }
 }
 
 /// Smoothing passes of the transferred weights over the new mesh.

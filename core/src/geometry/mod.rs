@@ -79,9 +79,16 @@ pub struct GeometryProfile {
     /// Grid vertices deeper inside the prior than this (unit-normalised) are taken as inside without asking Ψ_g.
     pub band_inside: f32,
     pub max_triangles: usize,
+    /// Taubin smoothing passes on the extracted surface (marching tetrahedra leaves facets the size of the grid's
+    /// cells, which only the normal images see).
+    pub surface_smoothing: usize,
     /// The optimisation stops here and extracts what it has.
     pub time_budget: Duration,
 }
+
+/// Taubin passes in the booth: enough to take out the cells' facets (a few millimetres), too few to move the
+/// outline (each pass pair is volume-preserving to first order).
+const SURFACE_SMOOTHING: usize = 10;
 
 impl GeometryProfile {
     /// What the booth runs: about half a minute on two cores.
@@ -116,6 +123,7 @@ impl GeometryProfile {
             render_height: 320,
             band_inside: 0.03,
             max_triangles: 60_000,
+            surface_smoothing: SURFACE_SMOOTHING,
             time_budget: Duration::from_secs(30),
         }
     }
@@ -144,6 +152,8 @@ impl GeometryProfile {
             render_height: 512,
             band_inside: f32::INFINITY,
             max_triangles: 60_000,
+            // The paper extracts the surface as it is.
+            surface_smoothing: 0,
             time_budget: Duration::from_secs(6 * 3600),
         }
     }
@@ -836,7 +846,8 @@ pub fn reconstruct_geometry_guided(
         step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, false, None)?;
     report.end = final_terms.terms;
     let metres: Vec<Vec3> = mesh.positions.iter().map(|&u| frame_unit.to_metres(u)).collect();
-    let (positions, triangles) = extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles)?;
+    let (positions, triangles) =
+        extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles, profile.surface_smoothing)?;
     report.triangles = triangles.len();
     report.timings.push(("extract", t.elapsed()));
     Ok(ClothedGeometry { positions, triangles, hanging: prior.hanging, report })
