@@ -88,11 +88,11 @@ try {
     b.getWorldPosition(v);
     return [v.x, v.y, v.z];
   };
-  report.bind = skinned();
-  report.bindLeftHand = boneWorld('mixamorig:LeftHand');
-  report.bindRightHand = boneWorld('mixamorig:RightHand');
-  report.bindHead = boneWorld('mixamorig:Head');
-  report.bindHips = boneWorld('mixamorig:Hips');
+  report.rest = skinned();
+  report.restLeftHand = boneWorld('mixamorig:LeftHand');
+  report.restRightHand = boneWorld('mixamorig:RightHand');
+  report.restHead = boneWorld('mixamorig:Head');
+  report.restHips = boneWorld('mixamorig:Hips');
 
   const mixer = new THREE.AnimationMixer(scene);
   const rest = mesh.skeleton.bones.map((b) => b.quaternion.clone());

@@ -3,7 +3,7 @@
 
 use glam::{Mat4, Vec3, Vec4};
 use lifelike_core::avatar::Avatar;
-use lifelike_core::body::{BodyModel, ShapeParams};
+use lifelike_core::body::{BodyModel, Pose, ShapeParams, StandardPose};
 use lifelike_core::rng::SplitMix64;
 use lifelike_core::texture::procedural_albedo;
 use lifelike_tests::validate_glb;
@@ -21,10 +21,13 @@ fn scratch(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-fn avatar_glb(seed: u64) -> Vec<u8> {
+fn avatar(seed: u64) -> Avatar {
     let params = ShapeParams::sample_guest(&mut SplitMix64::new(seed));
-    let avatar = Avatar::from_shape(model(), &params, |v| procedural_albedo(model(), v, seed, 256));
-    avatar.to_glb("test-avatar").expect("export succeeds")
+    Avatar::from_shape(model(), &params, |v| procedural_albedo(model(), v, seed, 256))
+}
+
+fn avatar_glb(seed: u64) -> Vec<u8> {
+    avatar(seed).to_glb("test-avatar").expect("export succeeds")
 }
 
 fn assert_validates(path: &std::path::Path) {
@@ -90,8 +93,9 @@ fn the_demo_booth_session_writes_an_avatar_that_passes_the_validator() {
 }
 
 #[test]
-fn the_file_re_reads_and_its_skin_reproduces_the_bind_pose() {
-    let bytes = avatar_glb(4);
+fn the_file_re_reads_and_its_skin_reproduces_the_t_pose_from_the_a_pose_binding() {
+    let avatar = avatar(4);
+    let bytes = avatar.to_glb("test-avatar").unwrap();
     let (doc, buffers, images) = gltf::import_slice(&bytes).expect("gltf crate reads the file");
     assert_eq!(images.len(), 1, "one albedo texture");
     let names: Vec<&str> = doc.animations().filter_map(|a| a.name()).collect();
@@ -99,13 +103,15 @@ fn the_file_re_reads_and_its_skin_reproduces_the_bind_pose() {
 
     let skin = doc.skins().next().expect("a skin");
     let joints: Vec<gltf::Node> = skin.joints().collect();
-    // The body's 52 bones, then Mixamo's 13 leaf joints (65, as Mixamo characters have without eyes).
-    assert_eq!(joints.len(), 65);
+    // The body's 52 bones, then Mixamo's 13 leaf joints and the two eyes (67, as Ready Player Me files have).
+    assert_eq!(joints.len(), 67);
     for (joint, bone) in joints.iter().zip(&model().bones) {
         assert_eq!(joint.name(), Some(bone.name.as_str()));
     }
     let leaves: Vec<&str> = joints[52..].iter().filter_map(|j| j.name()).collect();
-    for leaf in ["HeadTop_End", "LeftToe_End", "RightToe_End", "LeftHandThumb4", "RightHandPinky4"] {
+    for leaf in
+        ["HeadTop_End", "LeftToe_End", "RightToe_End", "LeftHandThumb4", "RightHandPinky4", "LeftEye", "RightEye"]
+    {
         assert!(leaves.contains(&format!("mixamorig:{leaf}").as_str()), "{leaf} in {leaves:?}");
     }
     // Each leaf sits at its parent bone's tail: the head's top above the head joint, toe ends in front.
@@ -142,14 +148,20 @@ fn the_file_re_reads_and_its_skin_reproduces_the_bind_pose() {
     let joint_ids: Vec<[u16; 4]> = reader.read_joints(0).unwrap().into_u16().collect();
     let weights: Vec<[f32; 4]> = reader.read_weights(0).unwrap().into_f32().collect();
     assert_eq!(positions.len(), joint_ids.len());
-    let mut worst = 0.0f32;
-    for ((p, j), w) in positions.iter().zip(&joint_ids).zip(&weights) {
+    // The stored vertices are the A-pose binding; the node tree's rest poses them into the project's own T-pose.
+    assert_eq!(positions.len(), avatar.mesh.positions.len());
+    let t_pose = avatar.posed_mesh(model(), &Pose::standard(&avatar.skeleton, StandardPose::TPose));
+    let (mut worst, mut bind) = (0.0f32, 0.0f32);
+    for (i, ((p, j), w)) in positions.iter().zip(&joint_ids).zip(&weights).enumerate() {
         let sum: f32 = w.iter().sum();
         assert!((sum - 1.0).abs() < 1e-6);
+        bind = bind.max((*p - avatar.mesh.positions[i]).length());
         let skinned: Vec4 = (0..4).map(|k| w[k] * (skinning[j[k] as usize] * p.extend(1.0))).sum();
-        worst = worst.max((skinned.truncate() - *p).length());
+        worst = worst.max((skinned.truncate() - t_pose.positions[i]).length());
     }
-    assert!(worst <= 1e-5, "bind pose reproduced within {worst} m");
+    assert!(bind == 0.0, "the file stores the bind vertices as they are ({bind} m off)");
+    assert!(worst <= 1e-5, "the T-pose reproduced within {worst} m");
+    eprintln!("the file's rest skins the T-pose within {worst} m");
 
     // The avatar stands on the ground, Y up, at a human height.
     let (lo, hi) = positions.iter().fold((Vec3::MAX, Vec3::MIN), |(lo, hi), p| (lo.min(*p), hi.max(*p)));

@@ -1,12 +1,12 @@
 //! The avatar in the viewers a guest opens it in: three.js (GLTFLoader, AnimationMixer) and Google's
 //! `<model-viewer>`, in Debian's Chromium, headless with software WebGL (tests/browser/viewers.mjs). Every clip
 //! plays, bones move, nothing turns NaN, the avatar stands on the floor facing +Z, and three.js draws the same
-//! picture as the project's own renderer in the bind pose and at clip key frames.
+//! picture as the project's own renderer in the rest (T-) pose and at clip key frames.
 
 use glam::Vec3;
 use lifelike_core::anim::STANDARD_CLIPS;
 use lifelike_core::avatar::Avatar;
-use lifelike_core::body::{BodyModel, ShapeParams};
+use lifelike_core::body::{BodyModel, Pose, ShapeParams, StandardPose};
 use lifelike_core::camera::Camera;
 use lifelike_core::image::LinearImage;
 use lifelike_core::render::shade::{Light, shade_textured};
@@ -66,14 +66,15 @@ fn the_avatar_loads_plays_and_looks_the_same_in_three_js_and_model_viewer() {
     let report = validate_glb(&glb).unwrap();
     assert!(report.errors == 0 && report.warnings == 0, "{report}");
 
-    // Key frames (exact keys, so no player interpolates) of two clips beside the bind pose.
+    // Key frames (exact keys, so no player interpolates) of two clips beside the rest.
     let key = |clip: usize, share: f32| {
         let c = &avatar.clips[clip];
         let frame = ((c.poses.len() - 1) as f32 * share).round() as usize;
         (clip, frame, c.times[frame])
     };
     let keys = [("walk", key(2, 0.25)), ("wave", key(1, 0.5))];
-    let mut shots = vec![json!({"name": "bind", "clip": null, "time": 0.0})];
+    // Unanimated, the viewers show the node tree's rest: the T-pose (the skin is bound in the A-pose).
+    let mut shots = vec![json!({"name": "rest", "clip": null, "time": 0.0})];
     for (name, (clip, _, time)) in keys {
         shots.push(json!({"name": name, "clip": avatar.clips[clip].name, "time": time}));
     }
@@ -92,14 +93,14 @@ fn the_avatar_loads_plays_and_looks_the_same_in_three_js_and_model_viewer() {
     assert!(three["warnings"].as_array().unwrap().is_empty(), "three.js warned: {}", three["warnings"]);
     assert!(three["consoleErrors"].as_array().unwrap().is_empty(), "{}", three["consoleErrors"]);
     assert!(three["asset"]["copyright"].as_str().is_some_and(|c| c.contains("CC0")), "{}", three["asset"]);
-    let bind = &three["bind"];
-    assert_eq!(bind["finite"], true);
-    assert!(f(&bind["min"][1]).abs() < 0.01, "the feet are {} m off the floor", bind["min"][1]);
+    let rest = &three["rest"];
+    assert_eq!(rest["finite"], true);
+    assert!(f(&rest["min"][1]).abs() < 0.01, "the feet are {} m off the floor", rest["min"][1]);
     let height = avatar.bind_vertices[..model.body_vertex_count].iter().map(|v| v.y).fold(0.0, f32::max) as f64;
-    assert!((f(&bind["max"][1]) - height).abs() < 0.02, "three.js height {} vs {height}", bind["max"][1]);
+    assert!((f(&rest["max"][1]) - height).abs() < 0.02, "three.js height {} vs {height}", rest["max"][1]);
     // Facing +Z: the avatar's left hand is on +X, and its face (the head) is in front of the head's joint line.
-    assert!(f(&three["bindLeftHand"][0]) > 0.2 && f(&three["bindRightHand"][0]) < -0.2, "{three}");
-    assert!(f(&three["bindHead"][1]) > f(&three["bindHips"][1]) + 0.4);
+    assert!(f(&three["restLeftHand"][0]) > 0.2 && f(&three["restRightHand"][0]) < -0.2, "{three}");
+    assert!(f(&three["restHead"][1]) > f(&three["restHips"][1]) + 0.4);
 
     let clips = three["clips"].as_array().unwrap();
     let names: Vec<&str> = clips.iter().map(|c| c["name"].as_str().unwrap()).collect();
@@ -141,8 +142,9 @@ fn the_avatar_loads_plays_and_looks_the_same_in_three_js_and_model_viewer() {
         assert!(f(&played["currentTime"]) > 0.05, "model-viewer did not play {}", played);
     }
 
-    // The same pictures: the bind pose and the two key frames.
-    let mut posed = vec![("bind", avatar.mesh.clone())];
+    // The same pictures: the rest (T-pose) and the two key frames.
+    let t_pose = Pose::standard(&avatar.skeleton, StandardPose::TPose);
+    let mut posed = vec![("rest", avatar.posed_mesh(&model, &t_pose))];
     for (name, (clip, frame, _)) in keys {
         posed.push((name, avatar.posed_mesh(&model, &avatar.clips[clip].poses[frame])));
     }

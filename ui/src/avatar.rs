@@ -219,8 +219,13 @@ impl AvatarModel {
         self.clips.iter().position(|c| c.name == name)
     }
 
-    /// The skinning matrix of each skin joint with clip `clip` at time `t` (looped); None: the rest pose.
+    /// The skinning matrix of each skin joint with clip `clip` at time `t` (looped); None: the bind pose, the
+    /// vertices as stored (the booth's files rest in a T-pose for retargeting, but bind in the relaxed A-pose the
+    /// guest is shown in).
     pub fn joint_matrices(&self, clip: Option<usize>, t: f32) -> Vec<Affine3A> {
+        if clip.and_then(|c| self.clips.get(c)).is_none() {
+            return vec![Affine3A::IDENTITY; self.skin_nodes.len()];
+        }
         let mut local = self.rest.clone();
         if let Some(c) = clip.and_then(|c| self.clips.get(c)) {
             let t = if c.duration > 0.0 { t.rem_euclid(c.duration) } else { 0.0 };

@@ -10,7 +10,7 @@ mod skeleton;
 
 pub use phenotype::ShapeParams;
 pub use pose::{Pose, StandardPose, bone_named};
-pub use skeleton::{Bone, Skeleton, skin_vertices};
+pub use skeleton::{Bone, Skeleton, mixamo_frame, skin_vertices};
 
 use crate::asset::SectionFile;
 use crate::error::Result;

@@ -20,6 +20,9 @@ pub struct Bone {
 #[derive(Clone, Debug)]
 pub struct Skeleton {
     pub bones: Vec<Bone>,
+    /// The eyes' places in the bind pose (left, right): the body's eye keypoints. They have no bone of their own
+    /// (no vertex follows them); the export gives them weightless `LeftEye`/`RightEye` joints under the head.
+    pub eyes: Option<[Vec3; 2]>,
 }
 
 /// glTF world (Y up, facing +Z) to Blender's (Z up, facing -Y): (x, y, z) -> (x, -z, y).
@@ -57,7 +60,10 @@ impl Skeleton {
             };
             bones.push(Bone { name: def.name.clone(), parent: def.parent, head, tail, rest_world, rest_local });
         }
-        Skeleton { bones }
+        let keypoints = model.keypoints(vertices);
+        // Keypoints 1 and 2 are the left and right eye (the body asset's COCO order).
+        let eyes = (keypoints.len() > 2).then(|| [keypoints[1], keypoints[2]]);
+        Skeleton { bones, eyes }
     }
 
     pub fn len(&self) -> usize {
@@ -132,6 +138,29 @@ impl Skeleton {
     pub fn direction(&self, pose: &Pose, bone: usize) -> Vec3 {
         self.world_transforms(pose)[bone].transform_vector3(Vec3::Y).normalize()
     }
+}
+
+/// The bone frame Mixamo-convention rigs have in the T-pose: +Y along the bone (towards the child joint) and the
+/// twist fixed by a reference axis per chain, which the frame's +X follows as closely as the bone allows:
+/// +X (the character's left) for the hips, spine, neck and head, -X for the legs, feet and toes, -Y for the left
+/// shoulder, arm, hand and fingers, +Y for the right ones. Everywhere the bone allows it, +Z points to the
+/// character's front; knees, elbows and fingers bend about +X. The root (hips) is world-aligned. No reference axis
+/// lies along a bone of its chain in the T-pose, so the frame never flips between two nearby bone directions.
+pub fn mixamo_frame(name: &str, direction: Vec3, is_root: bool) -> Quat {
+    if is_root {
+        return Quat::IDENTITY;
+    }
+    let short = name.rsplit(':').next().unwrap_or(name);
+    let reference = if ["Leg", "Foot", "Toe"].iter().any(|p| short.contains(p)) {
+        -Vec3::X
+    } else if ["Shoulder", "Arm", "Hand"].iter().any(|p| short.contains(p)) {
+        if short.starts_with("Left") { -Vec3::Y } else { Vec3::Y }
+    } else {
+        Vec3::X
+    };
+    let y = direction.normalize();
+    let x = (reference - reference.dot(y) * y).normalize();
+    Quat::from_mat3(&Mat3::from_cols(x, y, x.cross(y))).normalize()
 }
 
 /// Linear blend skinning: v' = sum_k w_k * S_{j_k} * v, for the first `vertices.len()` model vertices.

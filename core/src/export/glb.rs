@@ -3,15 +3,16 @@
 //! Layout: node 0 is the mesh (a scene root without transform, as the spec asks of skinned meshes); with a
 //! skeleton, nodes 1.. are the bones in skeleton order (node = 1 + bone index), bone 0 a second scene root, then
 //! the leaf joints Mixamo characters end their chains with ([`leaf_joints`]: `HeadTop_End`, finger tips `*4`,
-//! `*Toe_End`), which carry no weight but let clips and retargeting tools that name them find them.
+//! `*Toe_End`, and the eyes), which carry no weight but let clips and retargeting tools that name them find them.
+//! The skin is bound in the A-pose; the node tree rests in the T-pose with Mixamo's bone frames ([`ExportRig`]).
 //! Without one (a static mesh, e.g. a simulator's ground truth) there is no skin and no animation. All data is in
 //! one binary buffer; every accessor carries min and max. Metres, Y up, facing +Z.
 
 use crate::anim::Clip;
-use crate::body::Skeleton;
+use crate::body::{Pose, Skeleton, StandardPose, mixamo_frame};
 use crate::error::{Error, Result};
 use crate::mesh::SkinnedMesh;
-use glam::Quat;
+use glam::{Affine3A, Quat, Vec3};
 use serde_json::{Value, json};
 
 const FLOAT: u32 = 5126;
@@ -78,20 +79,24 @@ impl Rights {
 pub struct LeafJoint {
     pub name: String,
     pub parent: usize,
-    /// The leaf's place in its parent's bone frame (along the parent's +Y: the frame is the parent's).
+    /// The leaf's place in its parent's bone frame (the skeleton's frame, not the file's).
     pub offset: glam::Vec3,
 }
 
 /// Mixamo's leaf joints for a skeleton with Mixamo names: `HeadTop_End` on the head, `*Hand<Finger>4` on each
-/// third finger bone, `*Toe_End` on each toe; each at its parent's tail, in its parent's orientation.
+/// third finger bone, `*Toe_End` on each toe; each at its parent's tail, in its parent's orientation. Then
+/// `LeftEye` and `RightEye` under the head at the eyes, as Ready Player Me and VRM rigs have them (weightless:
+/// the eyes are part of the head's surface, so turning them shows nothing).
 pub fn leaf_joints(skeleton: &Skeleton) -> Vec<LeafJoint> {
     let mut leaves = Vec::new();
+    let mut head = None;
     for (i, bone) in skeleton.bones.iter().enumerate() {
         let (prefix, short) = match bone.name.split_once(':') {
             Some((p, s)) => (format!("{p}:"), s),
             None => (String::new(), bone.name.as_str()),
         };
         let leaf = if short == "Head" {
+            head = Some((i, prefix.clone()));
             Some("HeadTop_End".to_string())
         } else if let Some(side) = short.strip_suffix("ToeBase") {
             Some(format!("{side}Toe_End"))
@@ -105,7 +110,60 @@ pub fn leaf_joints(skeleton: &Skeleton) -> Vec<LeafJoint> {
             leaves.push(LeafJoint { name: format!("{prefix}{name}"), parent: i, offset });
         }
     }
+    if let (Some((h, prefix)), Some(eyes)) = (head, skeleton.eyes) {
+        for (side, eye) in ["Left", "Right"].into_iter().zip(eyes) {
+            let offset = skeleton.bones[h].rest_world.inverse().transform_point3(eye);
+            leaves.push(LeafJoint { name: format!("{prefix}{side}Eye"), parent: h, offset });
+        }
+    }
     leaves
+}
+
+/// How the file's node tree stands to the skeleton. The skin is bound in the skeleton's own bind pose (the
+/// A-pose the body was shaped, fitted and textured in: skinning from it to the clips' arms-down poses deforms the
+/// shoulders less than from a T-pose, and the mesh keeps the exact vertices the reconstruction made), while the
+/// node tree rests in the T-pose with every bone in the frame Mixamo-convention rigs have there
+/// ([`mixamo_frame`]). Retargeting tools (three.js `SkeletonUtils.retargetClip`, which copies each bone's world
+/// rotation from a Mixamo character) and VRM (whose rest is a T-pose) need exactly that rest; the inverse bind
+/// matrices keep the A-pose binding.
+pub struct ExportRig {
+    /// Per bone: its frame in the file is its skeleton frame turned by this (about the joint, in the bone's frame).
+    pub correction: Vec<Quat>,
+    /// The node tree's rest, as a pose of the skeleton.
+    pub rest: Pose,
+}
+
+impl ExportRig {
+    pub fn new(skeleton: &Skeleton) -> ExportRig {
+        let rest = Pose::standard(skeleton, StandardPose::TPose);
+        let world = skeleton.world_transforms(&rest);
+        let correction = skeleton
+            .bones
+            .iter()
+            .zip(&world)
+            .map(|(bone, w)| {
+                let frame = mixamo_frame(&bone.name, w.transform_vector3(Vec3::Y), bone.parent.is_none());
+                (Quat::from_mat3a(&w.matrix3).normalize().inverse() * frame).normalize()
+            })
+            .collect();
+        ExportRig { correction, rest }
+    }
+
+    /// A bone's node transform in the file from the skeleton's local transforms of some pose.
+    pub fn node_local(&self, skeleton: &Skeleton, locals: &[Affine3A], bone: usize) -> Affine3A {
+        let parent = skeleton.bones[bone].parent.map_or(Quat::IDENTITY, |p| self.correction[p].inverse());
+        Affine3A::from_quat(parent) * locals[bone] * Affine3A::from_quat(self.correction[bone])
+    }
+
+    /// A bone's frame in the file in the bind pose (the inverse of its inverse bind matrix).
+    pub fn bind_world(&self, skeleton: &Skeleton, bone: usize) -> Affine3A {
+        skeleton.bones[bone].rest_world * Affine3A::from_quat(self.correction[bone])
+    }
+
+    /// A leaf's offset from its parent's joint in the parent's frame in the file.
+    pub fn leaf_offset(&self, leaf: &LeafJoint) -> Vec3 {
+        self.correction[leaf.parent].inverse() * leaf.offset
+    }
 }
 
 /// One binary buffer and the accessors into it.
@@ -200,6 +258,11 @@ impl AvatarGlb<'_> {
         }
         let bones = self.skeleton.map(|s| s.bones.as_slice()).unwrap_or(&[]);
         let leaves = self.skeleton.map(leaf_joints).unwrap_or_default();
+        let rig = self.skeleton.map(ExportRig::new);
+        let rest_locals = match (self.skeleton, &rig) {
+            (Some(s), Some(r)) => s.local_transforms(&r.rest),
+            _ => Vec::new(),
+        };
         if self.skeleton.is_some() && mesh.joints.iter().flatten().any(|&j| j as usize >= bones.len()) {
             return Err(Error::Invalid("joint index out of range".into()));
         }
@@ -240,10 +303,12 @@ impl AvatarGlb<'_> {
                 .unzip();
             attributes["JOINTS_0"] = json!(b.bytes4(&joints));
             attributes["WEIGHTS_0"] = json!(b.floats(&weights, "VEC4", Some(ARRAY_BUFFER)));
-            let mut ibm: Vec<[f32; 16]> =
-                skeleton.inverse_bind_matrices().iter().map(|m| glam::Mat4::from(*m).to_cols_array()).collect();
+            let rig = rig.as_ref().expect("a rig with the skeleton");
+            let mut ibm: Vec<[f32; 16]> = (0..bones.len())
+                .map(|i| glam::Mat4::from(rig.bind_world(skeleton, i).inverse()).to_cols_array())
+                .collect();
             for leaf in &leaves {
-                let world = skeleton.bones[leaf.parent].rest_world * glam::Affine3A::from_translation(leaf.offset);
+                let world = rig.bind_world(skeleton, leaf.parent) * Affine3A::from_translation(rig.leaf_offset(leaf));
                 ibm.push(glam::Mat4::from(world.inverse()).to_cols_array());
             }
             skin = Some(b.floats(&ibm, "MAT4", None));
@@ -256,8 +321,9 @@ impl AvatarGlb<'_> {
             nodes[0]["skin"] = json!(0);
         }
         for (i, bone) in bones.iter().enumerate() {
-            let (scale, rotation, translation) = bone.rest_local.to_scale_rotation_translation();
-            let _ = scale; // rigid bones: the rest frames are orthonormal
+            let local =
+                rig.as_ref().expect("bones come with a rig").node_local(self.skeleton.unwrap(), &rest_locals, i);
+            let (_, rotation, translation) = local.to_scale_rotation_translation(); // rigid: no scale
             let mut node = json!({"name": bone.name, "rotation": rotation.normalize().to_array(), "translation": translation.to_array()});
             let children: Vec<usize> = bones
                 .iter()
@@ -272,14 +338,15 @@ impl AvatarGlb<'_> {
             nodes.push(node);
         }
         for leaf in &leaves {
-            nodes.push(json!({"name": leaf.name, "translation": leaf.offset.to_array()}));
+            let offset = rig.as_ref().expect("leaves come with a rig").leaf_offset(leaf);
+            nodes.push(json!({"name": leaf.name, "translation": offset.to_array()}));
         }
         let root = bones.iter().position(|bone| bone.parent.is_none()).unwrap_or(0);
 
         let mut animations = Vec::new();
-        if let Some(skeleton) = self.skeleton {
+        if let (Some(skeleton), Some(rig)) = (self.skeleton, &rig) {
             for clip in self.clips {
-                animations.push(animation(&mut b, skeleton, clip)?);
+                animations.push(animation(&mut b, skeleton, rig, &rest_locals, clip)?);
             }
         }
 
@@ -312,23 +379,25 @@ impl AvatarGlb<'_> {
     }
 }
 
-/// Rotation channels for every bone the clip moves, a translation channel for the root if it moves.
-fn animation(b: &mut Builder, skeleton: &Skeleton, clip: &Clip) -> Result<Value> {
+/// Rotation channels for every bone whose node the clip turns away from the file's rest (the T-pose), a
+/// translation channel for the root if it moves.
+fn animation(b: &mut Builder, skeleton: &Skeleton, rig: &ExportRig, rest: &[Affine3A], clip: &Clip) -> Result<Value> {
     if clip.times.len() < 2 || clip.times.len() != clip.poses.len() || clip.times.windows(2).any(|w| !(w[1] > w[0])) {
         return Err(Error::Invalid(format!("clip {}: times must increase and match the poses", clip.name)));
     }
-    let locals: Vec<Vec<glam::Affine3A>> = clip.poses.iter().map(|p| skeleton.local_transforms(p)).collect();
+    let locals: Vec<Vec<Affine3A>> = clip.poses.iter().map(|p| skeleton.local_transforms(p)).collect();
     let times: Vec<[f32; 1]> = clip.times.iter().map(|&t| [t]).collect();
     let input = b.floats(&times, "SCALAR", None);
     let (mut samplers, mut channels) = (Vec::new(), Vec::new());
     for (i, bone) in skeleton.bones.iter().enumerate() {
-        let moves = clip.poses.iter().any(|p| p.rotations[i].angle_between(Quat::IDENTITY) > 1e-5);
-        if moves {
+        let rest_rotation = Quat::from_mat3a(&rig.node_local(skeleton, rest, i).matrix3).normalize();
+        let nodes: Vec<Affine3A> = locals.iter().map(|l| rig.node_local(skeleton, l, i)).collect();
+        let rotations: Vec<Quat> = nodes.iter().map(|n| Quat::from_mat3a(&n.matrix3).normalize()).collect();
+        if rotations.iter().any(|q| q.angle_between(rest_rotation) > 1e-5) {
             let mut previous = Quat::IDENTITY;
-            let rotations: Vec<[f32; 4]> = locals
-                .iter()
-                .map(|l| {
-                    let mut q = Quat::from_mat3a(&l[i].matrix3).normalize();
+            let rotations: Vec<[f32; 4]> = rotations
+                .into_iter()
+                .map(|mut q| {
                     // Keep consecutive keys in one hemisphere so linear interpolation takes the short way.
                     if q.dot(previous) < 0.0 {
                         q = -q;
@@ -342,8 +411,7 @@ fn animation(b: &mut Builder, skeleton: &Skeleton, clip: &Clip) -> Result<Value>
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": i + 1, "path": "rotation"}}));
         }
         if bone.parent.is_none() && clip.poses.iter().any(|p| p.root_offset.length() > 1e-7) {
-            let translations: Vec<[f32; 3]> =
-                locals.iter().map(|l| glam::Vec3::from(l[i].translation).to_array()).collect();
+            let translations: Vec<[f32; 3]> = nodes.iter().map(|n| Vec3::from(n.translation).to_array()).collect();
             let output = b.floats(&translations, "VEC3", None);
             samplers.push(json!({"input": input, "output": output, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": i + 1, "path": "translation"}}));
