@@ -156,8 +156,18 @@ fn a_pose_and_t_pose_put_the_arms_at_their_angles_and_keep_bone_lengths() {
                 assert!((rest - posed).abs() < 1e-5, "{}: {rest} vs {posed}", b.name);
             }
         }
-        // The hands move with the arms: in a T-pose the wrists are at shoulder height.
+        // The hands move with the arms: in a T-pose the wrists are at shoulder height; the legs hang straight
+        // and the ankles stand as high as in the bind pose.
         if which == StandardPose::TPose {
+            for side in ["Left", "Right"] {
+                for part in ["UpLeg", "Leg"] {
+                    let d = skeleton.direction(&pose, m.bone_index(&format!("mixamorig:{side}{part}")).unwrap());
+                    assert!(d.y < -0.9999, "{side}{part} points {d}");
+                }
+                let foot = m.bone_index(&format!("mixamorig:{side}Foot")).unwrap();
+                let dy = world[foot].translation.y - skeleton.bones[foot].head.y;
+                assert!(dy.abs() < 2e-3, "{side} ankle {dy} m above its bind height");
+            }
             let posed = skin_vertices(m, &v, &skeleton.skinning_matrices(&pose));
             let k = m.keypoints(&posed);
             for (wrist, shoulder) in [(9, 5), (10, 6)] {

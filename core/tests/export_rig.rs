@@ -39,7 +39,7 @@ fn the_node_tree_rests_in_the_t_pose_with_mixamo_frames_and_skins_like_the_skele
             assert!((Vec3::from(rest[i].translation) - Vec3::from(inner[i].translation)).length() < 1e-5);
             worst.push((rig.correction[i].angle_between(Quat::IDENTITY).to_degrees(), bone.name.clone()));
         }
-        // Arms horizontal, legs as they were, hips world-aligned.
+        // Arms horizontal, hips world-aligned.
         let named = |n: &str| skeleton.bones.iter().position(|b| b.name == format!("mixamorig:{n}")).unwrap();
         let arm = rest[named("LeftForeArm")].translation - rest[named("LeftArm")].translation;
         assert!(arm.y.abs() < 1e-4 * arm.length() && arm.x > 0.2, "{arm}");

@@ -14,25 +14,15 @@
 // Exit status 0 whenever the browser ran, whatever it found; non-zero only when it could not run.
 
 import fs from 'node:fs';
-import http from 'node:http';
-import { createRequire } from 'node:module';
 import path from 'node:path';
-import { pathToFileURL } from 'node:url';
+import { fail as failWith, launch, report, serve, tools as findTools } from './harness.mjs';
 
-function fail(message) {
-  process.stderr.write(`viewers.mjs: ${message}\n`);
-  process.exit(2);
-}
-
+const fail = (message) => failWith('viewers.mjs', message);
 const [glbPath, specPath, outDir] = process.argv.slice(2);
 if (!glbPath || !specPath || !outDir) fail('usage: viewers.mjs AVATAR.glb SPEC.json OUT_DIR');
-const tools = process.env.LIFELIKE_BROWSER_TOOLS;
-if (!tools) fail('LIFELIKE_BROWSER_TOOLS is not set (target/tools/browser); run `cargo xtask setup`');
-const modules = path.join(tools, 'three', 'node_modules');
-const viewerModules = path.join(tools, 'model-viewer', 'node_modules');
-const chromium = process.env.LIFELIKE_CHROMIUM || '/usr/bin/chromium';
-if (!fs.existsSync(chromium)) fail(`no Chromium at ${chromium}; run \`cargo xtask setup\``);
-const puppeteer = (await import(pathToFileURL(createRequire(path.join(modules, 'entry.js')).resolve('puppeteer-core')))).default;
+const tools = findTools('viewers.mjs');
+const modules = tools.modules('three');
+const viewerModules = tools.modules('model-viewer');
 const spec = JSON.parse(fs.readFileSync(specPath, 'utf8'));
 const glb = fs.readFileSync(glbPath);
 
@@ -152,54 +142,19 @@ try {
 window.__report = report;
 `;
 
-const types = { '.js': 'text/javascript', '.mjs': 'text/javascript', '.json': 'application/json', '.glb': 'model/gltf-binary' };
-const server = http.createServer((req, res) => {
-  const url = decodeURIComponent(new URL(req.url, 'http://localhost').pathname);
-  const send = (body, type) => { res.writeHead(200, { 'content-type': type }); res.end(body); };
-  if (url === '/three.html') return send(THREE_PAGE, 'text/html');
-  if (url === '/model-viewer.html') return send(MODEL_VIEWER_PAGE, 'text/html');
-  if (url === '/three-check.js') return send(THREE_CHECK, 'text/javascript');
-  if (url === '/avatar.glb') return send(glb, types['.glb']);
-  if (url === '/favicon.ico') { res.writeHead(204); return res.end(); }
-  const roots = { '/three/': path.join(modules, 'three'), '/model-viewer/': path.join(viewerModules, '@google', 'model-viewer') };
-  for (const [prefix, root] of Object.entries(roots)) {
-    if (url.startsWith(prefix)) {
-      const file = path.join(root, url.slice(prefix.length));
-      if (file.startsWith(root) && fs.existsSync(file) && fs.statSync(file).isFile()) {
-        return send(fs.readFileSync(file), types[path.extname(file)] || 'application/octet-stream');
-      }
-    }
-  }
-  res.writeHead(404); res.end();
-});
-await new Promise((ok) => server.listen(0, '127.0.0.1', ok));
-const base = `http://127.0.0.1:${server.address().port}`;
-
-fs.mkdirSync(outDir, { recursive: true });
-const userData = fs.mkdtempSync(path.join(outDir, 'chromium-profile-'));
-// Flags that keep Chromium from reaching for the network this machine does not have, and software WebGL.
-const browser = await puppeteer.launch({
-  executablePath: chromium,
-  headless: true,
-  userDataDir: userData,
-  args: ['--no-sandbox', '--disable-gpu', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
-         '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update',
-         '--disable-sync', '--disable-dev-shm-usage'],
-});
+const server = await serve(
+  { '/three.html': [THREE_PAGE, 'text/html'], '/model-viewer.html': [MODEL_VIEWER_PAGE, 'text/html'],
+    '/three-check.js': [THREE_CHECK, 'text/javascript'], '/avatar.glb': [glb, 'model/gltf-binary'] },
+  { '/three/': path.join(modules, 'three'), '/model-viewer/': path.join(viewerModules, '@google', 'model-viewer') });
+const base = server.base;
+const { browser, close } = await launch(tools, outDir);
 const result = {};
 try {
-  const page = await browser.newPage();
-  const console_errors = [];
-  page.on('pageerror', (e) => console_errors.push(String(e)));
-  page.on('console', (m) => { if (m.type() === 'error') console_errors.push(m.text()); });
-  await page.goto(`${base}/three.html`);
-  await page.waitForFunction('window.__report !== undefined', { timeout: 120000 });
-  const three = await page.evaluate('window.__report');
+  const three = await report(browser, `${base}/three.html`);
   for (const [name, url] of Object.entries(three.shots || {})) {
     fs.writeFileSync(path.join(outDir, `three-${name}.png`), Buffer.from(url.split(',')[1], 'base64'));
   }
   delete three.shots;
-  three.consoleErrors = console_errors;
   result.three = three;
 
   // <model-viewer>: loads, lists the clips, plays each one (time advances), frames the model.
@@ -241,8 +196,7 @@ try {
 } catch (e) {
   result.error = String(e && e.stack || e);
 } finally {
-  await browser.close();
+  await close();
   server.close();
-  fs.rmSync(userData, { recursive: true, force: true });
 }
 process.stdout.write(JSON.stringify(result) + '\n');

@@ -286,16 +286,20 @@ fn browser_tools() -> Result<PathBuf, String> {
 /// Opens a GLB in three.js and in `<model-viewer>` in headless Chromium (tests/browser/viewers.mjs) and returns
 /// what they reported; the pictures the spec asks for are written into `out_dir`.
 pub fn open_in_viewers(glb: &Path, spec: &Value, out_dir: &Path) -> Result<Value, String> {
-    let tools = browser_tools()?;
     std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
     let spec_path = out_dir.join("spec.json");
     std::fs::write(&spec_path, spec.to_string()).map_err(|e| format!("{}: {e}", spec_path.display()))?;
-    let script = workspace_root().join("tests/browser/viewers.mjs");
+    run_browser_check("viewers.mjs", &[glb, &spec_path, out_dir])
+}
+
+/// Runs one of the browser checks in tests/browser/ under node with the installed browser tools and returns the
+/// JSON report it prints last. `Err` when it could not run, never because of what it found.
+pub fn run_browser_check(script: &str, args: &[&Path]) -> Result<Value, String> {
+    let tools = browser_tools()?;
+    let script = workspace_root().join("tests/browser").join(script);
     let output = Command::new("node")
         .arg(&script)
-        .arg(glb)
-        .arg(&spec_path)
-        .arg(out_dir)
+        .args(args)
         .env("LIFELIKE_BROWSER_TOOLS", &tools)
         .stdin(Stdio::null())
         .output()
@@ -303,7 +307,8 @@ pub fn open_in_viewers(glb: &Path, spec: &Value, out_dir: &Path) -> Result<Value
     let stdout = String::from_utf8_lossy(&output.stdout);
     if !output.status.success() {
         return Err(format!(
-            "the browser check could not run ({}): {}",
+            "the browser check {} could not run ({}): {}",
+            script.display(),
             output.status,
             String::from_utf8_lossy(&output.stderr).trim()
         ));

@@ -18,7 +18,8 @@ pub enum StandardPose {
     Rest,
     /// Arms straight, 45 degrees below horizontal, in the body's frontal plane (TeCH's canonical A-pose).
     APose,
-    /// Arms straight and horizontal.
+    /// Arms straight and horizontal, legs straight down under the hip joints, feet as level as in the bind pose
+    /// and lifted so that the ankles stand as high as they do there: the rest of Mixamo and VRM characters.
     TPose,
 }
 
@@ -41,6 +42,37 @@ impl Pose {
                 if let Some(b) = bone_named(skeleton, &format!("{side}{part}")) {
                     skeleton.aim(&mut pose, b, direction);
                 }
+            }
+        }
+        if which == StandardPose::TPose {
+            let ankles = |pose: &Pose| -> Vec<f32> {
+                let world = skeleton.world_transforms(pose);
+                ["Left", "Right"]
+                    .iter()
+                    .filter_map(|side| bone_named(skeleton, &format!("{side}Foot")))
+                    .map(|f| world[f].translation.y)
+                    .collect()
+            };
+            let before = ankles(&pose);
+            for side in ["Left", "Right"] {
+                let (Some(foot), Some(up), Some(low)) = (
+                    bone_named(skeleton, &format!("{side}Foot")),
+                    bone_named(skeleton, &format!("{side}UpLeg")),
+                    bone_named(skeleton, &format!("{side}Leg")),
+                ) else {
+                    continue;
+                };
+                let level = Quat::from_mat3a(&skeleton.world_transforms(&pose)[foot].matrix3).normalize();
+                skeleton.aim(&mut pose, up, -Vec3::Y);
+                skeleton.aim(&mut pose, low, -Vec3::Y);
+                let now = Quat::from_mat3a(&skeleton.world_transforms(&pose)[foot].matrix3).normalize();
+                skeleton.rotate_in_world(&mut pose, foot, level * now.inverse());
+            }
+            // Straight legs reach lower than the bind pose's splayed ones: lift the body by the difference.
+            let after = ankles(&pose);
+            if !after.is_empty() {
+                let drop = before.iter().zip(&after).map(|(b, a)| b - a).sum::<f32>() / after.len() as f32;
+                pose.root_offset.y += drop;
             }
         }
         pose

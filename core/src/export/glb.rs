@@ -380,7 +380,7 @@ impl AvatarGlb<'_> {
 }
 
 /// Rotation channels for every bone whose node the clip turns away from the file's rest (the T-pose), a
-/// translation channel for the root if it moves.
+/// translation channel for the root where it leaves the rest's place.
 fn animation(b: &mut Builder, skeleton: &Skeleton, rig: &ExportRig, rest: &[Affine3A], clip: &Clip) -> Result<Value> {
     if clip.times.len() < 2 || clip.times.len() != clip.poses.len() || clip.times.windows(2).any(|w| !(w[1] > w[0])) {
         return Err(Error::Invalid(format!("clip {}: times must increase and match the poses", clip.name)));
@@ -390,7 +390,8 @@ fn animation(b: &mut Builder, skeleton: &Skeleton, rig: &ExportRig, rest: &[Affi
     let input = b.floats(&times, "SCALAR", None);
     let (mut samplers, mut channels) = (Vec::new(), Vec::new());
     for (i, bone) in skeleton.bones.iter().enumerate() {
-        let rest_rotation = Quat::from_mat3a(&rig.node_local(skeleton, rest, i).matrix3).normalize();
+        let rest_node = rig.node_local(skeleton, rest, i);
+        let rest_rotation = Quat::from_mat3a(&rest_node.matrix3).normalize();
         let nodes: Vec<Affine3A> = locals.iter().map(|l| rig.node_local(skeleton, l, i)).collect();
         let rotations: Vec<Quat> = nodes.iter().map(|n| Quat::from_mat3a(&n.matrix3).normalize()).collect();
         if rotations.iter().any(|q| q.angle_between(rest_rotation) > 1e-5) {
@@ -410,7 +411,8 @@ fn animation(b: &mut Builder, skeleton: &Skeleton, rig: &ExportRig, rest: &[Affi
             samplers.push(json!({"input": input, "output": output, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": i + 1, "path": "rotation"}}));
         }
-        if bone.parent.is_none() && clip.poses.iter().any(|p| p.root_offset.length() > 1e-7) {
+        // The root moves in the clip, or stands lower than the rest lifts it (the rest's legs hang straight).
+        if bone.parent.is_none() && nodes.iter().any(|n| (n.translation - rest_node.translation).length() > 1e-7) {
             let translations: Vec<[f32; 3]> = nodes.iter().map(|n| Vec3::from(n.translation).to_array()).collect();
             let output = b.floats(&translations, "VEC3", None);
             samplers.push(json!({"input": input, "output": output, "interpolation": "LINEAR"}));
