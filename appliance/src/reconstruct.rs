@@ -11,6 +11,9 @@ use glam::{Vec2, Vec3};
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
 use lifelike_core::camera::Camera;
+use lifelike_core::export::Format;
+use lifelike_core::export::glb::Rights;
+use lifelike_core::export::vrm::VrmLicence;
 use lifelike_core::geometry::GeometryProfile;
 use lifelike_core::person::PersonModels;
 use lifelike_core::person::pose::{self, PersonDetection, PoseLandmarks, Roi};
@@ -61,6 +64,21 @@ pub struct ReconstructOptions {
     /// The geometry stage's profile (None: the body-prior avatar).
     pub geometry: Option<GeometryProfile>,
     pub intake: IntakeConfig,
+    /// GLB, VRM 1.0 or both (the VRM beside `--out`, with the other extension).
+    pub format: Format,
+}
+
+/// The files `--out` and `--format` ask for: `out` itself and, for both formats, `out` with the other extension.
+pub fn output_files(out: &Path, format: Format) -> Vec<(PathBuf, Format)> {
+    match format {
+        Format::Glb | Format::Vrm => vec![(out.to_path_buf(), format)],
+        Format::Both => {
+            let is_vrm = out.extension().is_some_and(|e| e.eq_ignore_ascii_case("vrm"));
+            let other = out.with_extension(if is_vrm { "glb" } else { "vrm" });
+            let (glb, vrm) = if is_vrm { (other, out.to_path_buf()) } else { (out.to_path_buf(), other) };
+            vec![(glb, Format::Glb), (vrm, Format::Vrm)]
+        }
+    }
 }
 
 /// A decoded photo and what intake did to it.
@@ -264,14 +282,22 @@ pub fn run(photo: &Path, out: &Path, texture_size: u32, geometry: Option<&Geomet
     run_with(
         photo,
         out,
-        &ReconstructOptions { texture_size, geometry: geometry.cloned(), intake: IntakeConfig::default() },
+        &ReconstructOptions {
+            texture_size,
+            geometry: geometry.cloned(),
+            intake: IntakeConfig::default(),
+            format: Format::Glb,
+        },
     )
 }
 
 pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Result<String, String> {
     let started = Instant::now();
     check_options(options)?;
-    check_output(photo, out)?;
+    let outputs = output_files(out, options.format);
+    for (file, _) in &outputs {
+        check_output(photo, file)?;
+    }
     let decoded = decode_photo_with(photo, &options.intake)?;
     let image = &decoded.image;
     let body = BodyModel::load_default().map_err(|e| format!("cannot load the body model: {e}"))?;
@@ -333,8 +359,17 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
             photo.display()
         ));
     }
-    let glb = result.avatar.to_glb("lifelike-avatar").map_err(|e| format!("GLB export: {e}"))?;
-    write_atomically(out, &glb).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    let mut written = Vec::new();
+    for (file, format) in &outputs {
+        let rights = Rights::default();
+        let bytes = match format {
+            Format::Vrm => result.avatar.to_vrm_with("lifelike-avatar", &rights, &VrmLicence::default()),
+            _ => result.avatar.to_glb_with("lifelike-avatar", &rights),
+        }
+        .map_err(|e| format!("{} export: {e}", if *format == Format::Vrm { "VRM" } else { "GLB" }))?;
+        write_atomically(file, &bytes).map_err(|e| format!("cannot write {}: {e}", file.display()))?;
+        written.push(format!("{} ({:.2} MB)", file.display(), bytes.len() as f64 / 1e6));
+    }
     let mut notes = Vec::new();
     if let Some(o) = decoded.orientation {
         notes.push(format!("EXIF orientation {o:?} applied"));
@@ -352,9 +387,8 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
         n => notes.push(format!("{n} other people were seen in the photo and left out")),
     }
     Ok(format!(
-        "wrote {} ({:.2} MB) in {:.1} s: {} avatar, {height:.2} m tall; {:.0}% of the texture seen in the photo{}",
-        out.display(),
-        glb.len() as f64 / 1e6,
+        "wrote {} in {:.1} s: {} avatar, {height:.2} m tall; {:.0}% of the texture seen in the photo{}",
+        written.join(" and "),
         started.elapsed().as_secs_f64(),
         result.kind,
         100.0 * result.prior.texture.seen_fraction,
@@ -590,6 +624,7 @@ pub fn help() -> String {
   --out AVATAR.glb                where the avatar goes (not the photo itself; its folder must be writable)
   --texture-size N                avatar texture size, {}-{} pixels (default 1024)
   --geometry booth|paper|ci|off   the geometry stage's profile (default booth; off: the fitted body)
+  --format glb|vrm|both           glTF binary (default), VRM 1.0, or both (the VRM beside --out, as .vrm)
   --min-height M, --max-height M  fitted heights accepted, metres, each within {}-{} (default {}-{})
 
 The photo: the whole person standing upright, head to feet, in it; at most {} MP (it is scaled to a long side
@@ -619,6 +654,7 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
         texture_size: 1024,
         geometry: GeometryProfile::named("booth"),
         intake: IntakeConfig::default(),
+        format: Format::Glb,
     };
     let mut it = args.iter();
     while let Some(arg) = it.next() {
@@ -646,6 +682,10 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
                     .ok_or_else(|| format!("{flag} {v}: must be a height in metres from {lo} to {hi}"))?;
                 let range = &mut options.intake.height_range_m;
                 if flag == "--min-height" { range.0 = m } else { range.1 = m }
+            }
+            Some(flag @ "--format") => {
+                let v = text_value(flag, it.next())?;
+                options.format = Format::parse(v).ok_or_else(|| format!("--format {v}: expected glb, vrm or both"))?;
             }
             Some(flag @ "--geometry") => {
                 options.geometry = match text_value(flag, it.next())? {

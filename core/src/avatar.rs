@@ -5,6 +5,7 @@ use crate::anim::{Clip, standard_clips};
 use crate::body::{BodyModel, Pose, ShapeParams, Skeleton};
 use crate::error::Result;
 use crate::export::glb::{AvatarGlb, Rights};
+use crate::export::vrm::VrmLicence;
 use crate::image::LinearImage;
 use crate::mesh::{SeamSplit, SkinnedMesh};
 use glam::Vec3;
@@ -63,6 +64,15 @@ impl Avatar {
 
     /// The GLB with the file's rights metadata (who owns the likeness, who made it).
     pub fn to_glb_with(&self, name: &str, rights: &Rights) -> Result<Vec<u8>> {
+        self.export(name, rights, None)
+    }
+
+    /// The VRM 1.0 file: the GLB plus `VRMC_vrm` (humanoid, the guest as author under `licence`, look-at).
+    pub fn to_vrm_with(&self, name: &str, rights: &Rights, licence: &VrmLicence) -> Result<Vec<u8>> {
+        self.export(name, rights, Some(licence))
+    }
+
+    fn export(&self, name: &str, rights: &Rights, vrm: Option<&VrmLicence>) -> Result<Vec<u8>> {
         let png = self.albedo.encode_png()?;
         AvatarGlb {
             name,
@@ -71,6 +81,7 @@ impl Avatar {
             albedo_png: &png,
             clips: &self.clips,
             rights,
+            vrm,
         }
         .to_bytes()
     }

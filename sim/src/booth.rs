@@ -172,6 +172,7 @@ impl SimulatedBooth {
             albedo_png: &png,
             clips: &[],
             rights: &Default::default(),
+            vrm: None,
         }
         .to_bytes()
     }

@@ -61,7 +61,12 @@ fn jpeg(image: &RgbImage) -> Vec<u8> {
 
 fn options() -> ReconstructOptions {
     // The geometry stage has its own tests; intake is about what happens before and around it.
-    ReconstructOptions { texture_size: 256, geometry: None, intake: IntakeConfig::default() }
+    ReconstructOptions {
+        texture_size: 256,
+        geometry: None,
+        intake: IntakeConfig::default(),
+        format: lifelike_core::export::Format::Glb,
+    }
 }
 
 fn reconstruct(photo: &Path, out_name: &str) -> Result<String, String> {

@@ -3,8 +3,8 @@
 //! * Debian packages: `node`, `npm`, `python3` with pip, and the Vulkan software driver (Mesa lavapipe);
 //! * the ONNX Runtime library, unpacked from the PyPI wheel `onnxruntime==1.31.1` into `target/tools/`;
 //! * the Khronos glTF-Validator, the npm package `gltf-validator`, into `target/tools/`;
-//! * the web viewers the avatar is tested in, three.js (with puppeteer-core to drive Debian's Chromium) and
-//!   Google's `<model-viewer>`, from npm into `target/tools/browser/`;
+//! * the web viewers the avatar is tested in, three.js (with puppeteer-core to drive Debian's Chromium, and
+//!   pixiv's three-vrm and three-vrm-animation) and Google's `<model-viewer>`, from npm into `target/tools/browser/`;
 //! * a Python virtual environment with the DepthAI SDK (`depthai==3.12.0`) for the OAK camera's sidecar, in
 //!   `target/tools/depthai-venv-3.12.0/`.
 //!
@@ -22,8 +22,14 @@ type Result<T> = std::result::Result<T, String>;
 pub const ORT_VERSION: &str = "1.31.1";
 pub const VALIDATOR_VERSION: &str = "2.0.0-dev.3.10";
 pub const DEPTHAI_VERSION: &str = "3.12.0";
-/// three.js r187 and the puppeteer-core that drives Chromium (no browser download: it uses /usr/bin/chromium).
-const THREE_PACKAGES: &[(&str, &str)] = &[("three", "0.187.0"), ("puppeteer-core", "25.16.0")];
+/// three.js r187 and the puppeteer-core that drives Chromium (no browser download: it uses /usr/bin/chromium), and
+/// pixiv's VRM loader and VRM Animation loader for three.js, which use that three.
+const THREE_PACKAGES: &[(&str, &str)] = &[
+    ("three", "0.187.0"),
+    ("puppeteer-core", "25.16.0"),
+    ("@pixiv/three-vrm", "3.5.5"),
+    ("@pixiv/three-vrm-animation", "3.5.5"),
+];
 /// model-viewer in its own folder: it wants three ^0.183 beside it (its bundle carries its own copy).
 const MODEL_VIEWER_PACKAGES: &[(&str, &str)] = &[("@google/model-viewer", "4.4.0")];
 

@@ -292,6 +292,7 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
                 albedo_png: &png,
                 clips: &[],
                 rights: &Default::default(),
+                vrm: None,
             }
             .to_bytes()
             .map_err(|e| e.to_string())

@@ -11,6 +11,7 @@
 use crate::anim::Clip;
 use crate::body::{Pose, Skeleton, StandardPose, mixamo_frame};
 use crate::error::{Error, Result};
+use crate::export::vrm::{VrmLicence, VrmMeta, vrm_extension};
 use crate::mesh::SkinnedMesh;
 use glam::{Affine3A, Quat, Vec3};
 use serde_json::{Value, json};
@@ -31,6 +32,8 @@ pub struct AvatarGlb<'a> {
     pub albedo_png: &'a [u8],
     pub clips: &'a [Clip],
     pub rights: &'a Rights,
+    /// Some: a VRM 1.0 file (`VRMC_vrm`, needs the skeleton) under this licence; None: a plain GLB.
+    pub vrm: Option<&'a VrmLicence>,
 }
 
 /// Who owns what in the file, written to `asset.copyright` and `asset.extras` so that a viewer, an avatar
@@ -54,15 +57,19 @@ impl Default for Rights {
 pub const BODY_MODEL_LICENCE: &str = "CC0-1.0";
 
 impl Rights {
-    fn asset(&self) -> Value {
+    fn copyright(&self) -> String {
         let made = self.made_by.as_deref().map(|m| format!(", made at {m}")).unwrap_or_default();
+        format!(
+            "Likeness: {}, all rights reserved{made}. Body model: MakeHuman/MPFB2, {BODY_MODEL_LICENCE}.",
+            self.likeness_owner
+        )
+    }
+
+    fn asset(&self) -> Value {
         let mut asset = json!({
             "version": "2.0",
             "generator": concat!("lifelike ", env!("CARGO_PKG_VERSION")),
-            "copyright": format!(
-                "Likeness: {}, all rights reserved{made}. Body model: MakeHuman/MPFB2, {BODY_MODEL_LICENCE}.",
-                self.likeness_owner
-            ),
+            "copyright": self.copyright(),
             "extras": {
                 "likeness": {"owner": self.likeness_owner, "licence": "all rights reserved by the owner"},
                 "bodyModel": {"name": "MakeHuman / MPFB2 assets", "licence": BODY_MODEL_LICENCE},
@@ -368,6 +375,13 @@ impl AvatarGlb<'_> {
         }
         if !animations.is_empty() {
             doc["animations"] = json!(animations);
+        }
+        if let Some(licence) = self.vrm {
+            let skeleton = self.skeleton.ok_or_else(|| Error::Invalid("a VRM needs a skeleton".into()))?;
+            let copyright = self.rights.copyright();
+            let meta = VrmMeta { name: self.name, author: &self.rights.likeness_owner, copyright: &copyright, licence };
+            doc["extensionsUsed"] = json!(["VRMC_vrm"]);
+            doc["extensions"] = json!({"VRMC_vrm": vrm_extension(skeleton, &leaves, &meta).map_err(Error::Invalid)?});
         }
         doc["accessors"] = json!(b.accessors);
         doc["bufferViews"] = json!(b.buffer_views);
