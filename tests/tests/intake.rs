@@ -432,3 +432,34 @@ fn a_non_utf8_file_name_is_carried_through_without_a_panic() {
     let err = run_with(&missing, &dir.join("m.glb"), &options).unwrap_err();
     assert!(err.starts_with("cannot read ") && err.contains("missing-\u{FFFD}.jpg"), "{err}");
 }
+
+#[test]
+fn format_both_writes_a_glb_and_a_vrm_beside_it_that_validate() {
+    use lifelike_core::export::Format;
+    let photo = save(&guest().photo, "formats.png");
+    let out = scratch("formats.glb");
+    let mut o = options();
+    o.format = Format::Both;
+    let said = run_with(&photo, &out, &o).unwrap();
+    let vrm = out.with_extension("vrm");
+    assert!(said.contains("formats.glb") && said.contains("formats.vrm"), "{said}");
+    for file in [&out, &vrm] {
+        let report = lifelike_tests::validate_glb(file).unwrap();
+        assert!(report.errors == 0 && report.warnings == 0, "{}: {report}", file.display());
+    }
+    let json = |bytes: &[u8]| -> serde_json::Value {
+        let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+        serde_json::from_slice(&bytes[20..20 + len]).unwrap()
+    };
+    assert!(json(&std::fs::read(&out).unwrap()).get("extensions").is_none(), "the GLB is plain glTF");
+    let vrm_json = json(&std::fs::read(&vrm).unwrap());
+    assert_eq!(vrm_json["extensions"]["VRMC_vrm"]["meta"]["avatarPermission"], "onlyAuthor");
+    match parse_args(&os(&["p.jpg", "--out", "a.vrm", "--format", "vrm"])) {
+        Ok(Invocation::Run { options, .. }) => assert_eq!(options.format, Format::Vrm),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(
+        parse_args(&os(&["p.jpg", "--out", "a.glb", "--format", "fbx"])).unwrap_err(),
+        "--format fbx: expected glb, vrm or both"
+    );
+}

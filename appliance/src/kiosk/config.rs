@@ -3,6 +3,8 @@
 //! the file, the line and the key.
 
 use super::machine::Timeouts;
+use lifelike_core::export::Format;
+use lifelike_core::export::vrm::VrmLicence;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use toml::{Table, Value};
@@ -90,6 +92,24 @@ unmount = true
 # Who made the avatar, written into each file's copyright line beside "the person pictured" (who owns their
 # likeness) and the body model's CC0 licence: the booth's or the event's name. Empty: not written.
 made_by = ""
+# The file each guest takes home: "glb" (glTF binary, for viewers, Blender, game engines) or "vrm" (VRM 1.0,
+# for avatar apps: VRChat, VTuber tools, three-vrm). `lifelike reconstruct --format both` writes both; the
+# kiosk exports one file a guest.
+format = "glb"
+# The file's name on the stick, without its extension (.glb or .vrm follows the format). {session} is the
+# visit's number, six digits (it keeps the names apart, so it must be there); letters, digits, '-', '_' and '.'
+# otherwise.
+file_name = "lifelike-avatar-{session}"
+# The VRM's licence (VRM 1.0: https://vrm.dev/licenses/1.0/), given by the booth on the guest's behalf; the guest
+# is the file's author. Who may perform as the avatar: "onlyAuthor", "onlySeparatelyLicensedPerson", "everyone".
+vrm_avatar_permission = "onlyAuthor"
+# "personalNonProfit", "personalProfit" or "corporation".
+vrm_commercial_usage = "personalNonProfit"
+# "required" or "unnecessary".
+vrm_credit_notation = "required"
+vrm_allow_redistribution = false
+# "prohibited", "allowModification" or "allowModificationRedistribution".
+vrm_modification = "prohibited"
 
 [api]
 # The local API's Unix socket; only the owner and `group` may connect (mode 0660).
@@ -193,6 +213,12 @@ pub struct Config {
     pub group: Option<String>,
     /// `export.made_by`: written into every avatar's copyright metadata.
     pub made_by: Option<String>,
+    /// `export.format`: GLB or VRM (never both: the kiosk exports one file a guest).
+    pub export_format: Format,
+    /// `export.file_name`: the name on the stick without extension, `{session}` in it.
+    pub file_name: String,
+    /// `export.vrm_*`: the VRM's licence.
+    pub vrm_licence: VrmLicence,
 }
 
 impl Default for Config {
@@ -453,6 +479,44 @@ impl Config {
         if made_by.len() > 200 || made_by.chars().any(char::is_control) {
             return Err(r.err("export", "made_by", "expected one line of at most 200 bytes"));
         }
+        let export_format = match r.string("export", "format")?.as_str() {
+            "glb" => Format::Glb,
+            "vrm" => Format::Vrm,
+            "both" => {
+                return Err(r.err(
+                    "export",
+                    "format",
+                    "\"both\" is for `lifelike reconstruct --format both`: the kiosk exports one file a guest; \
+                     choose \"glb\" or \"vrm\"",
+                ));
+            }
+            other => return Err(r.err("export", "format", &format!("\"{other}\": expected \"glb\" or \"vrm\""))),
+        };
+        let file_name = r.string("export", "file_name")?;
+        let plain = file_name.replace("{session}", "");
+        if !file_name.contains("{session}")
+            || file_name.len() > 100
+            || plain.starts_with('.')
+            || !plain.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err(r.err(
+                "export",
+                "file_name",
+                "expected at most 100 characters with {session} in them, otherwise letters, digits, '-', '_' and '.' \
+                 (not first)",
+            ));
+        }
+        let vrm_licence = VrmLicence {
+            avatar_permission: r.string("export", "vrm_avatar_permission")?,
+            commercial_usage: r.string("export", "vrm_commercial_usage")?,
+            credit_notation: r.string("export", "vrm_credit_notation")?,
+            allow_redistribution: r.boolean("export", "vrm_allow_redistribution")?,
+            modification: r.string("export", "vrm_modification")?,
+        };
+        if let Err(e) = vrm_licence.check() {
+            let (field, message) = e.split_once(": ").unwrap_or(("", &e));
+            return Err(r.err("export", &format!("vrm_{field}"), message));
+        }
         Ok(Config {
             camera,
             real_camera,
@@ -474,6 +538,9 @@ impl Config {
             socket: r.path("api", "socket", false)?.expect("not empty"),
             group: (!group.is_empty()).then_some(group),
             made_by: (!made_by.trim().is_empty()).then(|| made_by.trim().to_string()),
+            export_format,
+            file_name,
+            vrm_licence,
         })
     }
 
@@ -535,6 +602,33 @@ mod tests {
         assert!(e.starts_with("k.toml: "), "{e}");
         let e = Config::parse("[cameras]\nx = 1\n", Path::new("k.toml")).unwrap_err();
         assert!(e.contains("k.toml:1: unknown section `[cameras]`"), "{e}");
+    }
+
+    #[test]
+    fn export_options_have_documented_defaults_and_bad_values_name_key_and_line() {
+        let c = Config::default();
+        assert_eq!((c.export_format, c.file_name.as_str()), (Format::Glb, "lifelike-avatar-{session}"));
+        assert_eq!(c.vrm_licence, VrmLicence::default());
+        let c = Config::parse(
+            "[reconstruction]\ntexture_size = 2048\n[export]\nformat = \"vrm\"\nfile_name = \"party.{session}\"\n\
+             vrm_avatar_permission = \"everyone\"\nvrm_allow_redistribution = true\n",
+            Path::new("k.toml"),
+        )
+        .unwrap();
+        assert_eq!((c.texture_size, c.export_format, c.file_name.as_str()), (2048, Format::Vrm, "party.{session}"));
+        assert_eq!((c.vrm_licence.avatar_permission.as_str(), c.vrm_licence.allow_redistribution), ("everyone", true));
+        let e = Config::parse("[export]\n\nformat = \"both\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:3: `export.format`: \"both\" is for `lifelike reconstruct"), "{e}");
+        let e = Config::parse("[export]\nformat = \"fbx\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:2: `export.format`: \"fbx\""), "{e}");
+        for bad in ["avatar", "../{session}", "a b {session}", ".{session}"] {
+            let e = Config::parse(&format!("[export]\nfile_name = \"{bad}\"\n"), Path::new("k.toml")).unwrap_err();
+            assert!(e.starts_with("k.toml:2: `export.file_name`"), "{bad}: {e}");
+        }
+        let e = Config::parse("[export]\nvrm_modification = \"sure\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.starts_with("k.toml:2: `export.vrm_modification`: \"sure\" is not one of prohibited"), "{e}");
+        let e = Config::parse("[export]\nvrm_commercial_usage = 3\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.contains("k.toml:2: `export.vrm_commercial_usage`: expected a string"), "{e}");
     }
 
     #[test]

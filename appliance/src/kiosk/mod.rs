@@ -27,6 +27,7 @@ use buttons::Buttons;
 use config::Config;
 use export::sha256_hex;
 use journal::{ExportState, FileRow, Journal};
+use lifelike_core::export::Format;
 use lifelike_core::pipeline::AvatarKind;
 use machine::{Effect, Event, Outcome, in_session, timeout, transition};
 use pipeline::{Booth, Capture, Pipeline};
@@ -133,9 +134,11 @@ enum Job {
     ProbeCamera,
 }
 
-/// The file name of a session's avatar on the stick.
-pub fn export_name(session: u64) -> String {
-    format!("lifelike-avatar-{session:06}.glb")
+/// The file name of a session's avatar on the stick: `export.file_name` with the session's number, six digits,
+/// for `{session}`, then the format's extension.
+pub fn export_name(pattern: &str, session: u64, format: Format) -> String {
+    let extension = if format == Format::Vrm { "vrm" } else { "glb" };
+    format!("{}.{extension}", pattern.replace("{session}", &format!("{session:06}")))
 }
 
 pub const GLB_NAME: &str = "avatar.glb";
@@ -424,7 +427,7 @@ impl Kiosk {
                 if let Some(s) = session {
                     let glb = self.spool.dir(s).join(GLB_NAME);
                     let sha = self.journal.session(s)?.and_then(|r| r.glb_sha256).unwrap_or_default();
-                    let name = export_name(s);
+                    let name = export_name(&self.config.file_name, s, self.config.export_format);
                     // Journaled before the first byte reaches the stick, so a restart knows what to look for.
                     self.faults.step();
                     self.journal.export_started(s, &name, &sha)?;

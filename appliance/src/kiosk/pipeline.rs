@@ -11,7 +11,9 @@ use crate::camera::v4l2::{PixelFormat, Preference, V4l2Source};
 use glam::{Affine3A, Vec3};
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
+use lifelike_core::export::Format;
 use lifelike_core::export::glb::Rights;
+use lifelike_core::export::vrm::VrmLicence;
 use lifelike_core::frame::{Frame, FrameSource};
 use lifelike_core::geometry::GeometryProfile;
 use lifelike_core::person::PersonModels;
@@ -183,6 +185,8 @@ pub struct BoothPipeline {
     pub geometry: Option<GeometryProfile>,
     /// The copyright metadata of every file (`export.made_by`).
     pub rights: Rights,
+    /// Some: VRM 1.0 files under this licence (`export.format = "vrm"`); None: GLB.
+    pub vrm: Option<VrmLicence>,
 }
 
 /// The booth and pipeline a configuration asks for.
@@ -199,6 +203,7 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
         texture_size: config.texture_size,
         geometry: config.geometry().profile(),
         rights: Rights { made_by: config.made_by.clone(), ..Rights::default() },
+        vrm: (config.export_format == Format::Vrm).then(|| config.vrm_licence.clone()),
     };
     Ok((booth, Box::new(pipeline)))
 }
@@ -256,8 +261,12 @@ impl Pipeline for BoothPipeline {
         progress(if options.geometry.is_some() { "body fit and clothed surface" } else { "body fit" }, 0.0);
         let result =
             reconstruct(&self.models, &self.body, &input, &options).map_err(|e| format!("reconstruction: {e}"))?;
-        progress("encode GLB", 0.9);
-        let glb = result.avatar.to_glb_with("lifelike-avatar", &self.rights).map_err(|e| format!("GLB export: {e}"))?;
+        progress(if self.vrm.is_some() { "encode VRM" } else { "encode GLB" }, 0.9);
+        let glb = match &self.vrm {
+            Some(licence) => result.avatar.to_vrm_with("lifelike-avatar", &self.rights, licence),
+            None => result.avatar.to_glb_with("lifelike-avatar", &self.rights),
+        }
+        .map_err(|e| format!("avatar export: {e}"))?;
         Ok(AvatarFile { glb, kind: result.kind })
     }
 }

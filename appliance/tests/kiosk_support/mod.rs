@@ -10,6 +10,7 @@ use lifelike_appliance::kiosk::guest::Client;
 use lifelike_appliance::kiosk::journal::{ExportState, Journal};
 use lifelike_appliance::kiosk::pipeline::{AvatarFile, Booth, Capture, Pipeline};
 use lifelike_appliance::kiosk::{Faults, KioskOptions, export_name, serve};
+use lifelike_core::export::Format;
 use lifelike_core::frame::{Frame, FrameSource, Intrinsics};
 use lifelike_core::pipeline::AvatarKind;
 use std::path::{Path, PathBuf};
@@ -195,7 +196,8 @@ pub fn check_agreement(dir: &Path, told_done: &[u64]) -> Option<u64> {
     }
     let mut exported = 0;
     for s in &sessions {
-        let on_stick = stick.contains(&export_name(s.id));
+        // The default `export.file_name` and format.
+        let on_stick = stick.contains(&export_name("lifelike-avatar-{session}", s.id, Format::Glb));
         if s.outcome.as_deref() == Some("exported") {
             exported += 1;
             let ExportState::Done { file, sha256 } = &s.export else { panic!("exported without a done export: {s:?}") };
