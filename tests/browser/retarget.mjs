@@ -212,6 +212,21 @@ try {
   };
   target.skeleton.update();
   report.restFeet = [lowest(feet.Left), lowest(feet.Right)];
+  // retargetClip copies each bone's world rotation, so every bone's frame must agree with its namesake's in the
+  // two rests up to the bones' own directions: the twist about the bone between the avatar's rest frame and the
+  // character's is what would wring the avatar's limbs (the skin follows the frame).
+  const q = new THREE.Quaternion(), qs = new THREE.Quaternion();
+  report.twists = {};
+  for (const b of target.skeleton.bones) {
+    const s = source.bones.find((x) => x.name === b.name);
+    if (!s) continue;
+    b.getWorldQuaternion(q);
+    s.getWorldQuaternion(qs);
+    const d = q.invert().multiply(qs);
+    let twist = Math.abs(2 * Math.atan2(d.y, d.w)) / deg;
+    if (twist > 180) twist = 360 - twist;
+    report.twists[b.name] = twist;
+  }
   const scale = targetHips / sourceHips;
   // The avatar as it stands (the node tree's rest), before the retarget poses it.
   const legJoints = (bone) => ['Hips', 'LeftUpLeg', 'LeftLeg', 'LeftFoot', 'LeftToeBase', 'LeftToe_End'].map((n) => bone(n).getWorldPosition(V(0, 0, 0)).toArray());

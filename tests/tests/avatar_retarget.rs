@@ -38,6 +38,16 @@ fn a_mixamo_convention_walk_retargeted_in_three_js_keeps_the_hips_at_height_and_
         let unmatched: Vec<&str> = seen["unmatched"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
         assert_eq!(unmatched, ["mixamorigLeftEye", "mixamorigRightEye"], "seed {seed}");
         assert_eq!(seen["finite"], true);
+        // Each bone's rest frame agrees with its namesake's about the bone (retargeting copies world rotations;
+        // a twisted frame wrings the limb: the body's own frames differ by up to 177 degrees at the toes).
+        let twists = seen["twists"].as_object().unwrap();
+        assert_eq!(twists.len(), 65);
+        let (worst_bone, worst_twist) =
+            twists.iter().map(|(b, t)| (b.as_str(), f(t))).max_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+        assert!(
+            worst_twist < 10.0,
+            "seed {seed}: {worst_bone}'s frame is twisted {worst_twist:.1} degrees from Mixamo's"
+        );
         let rest_feet = &seen["restFeet"];
         assert!(f(&rest_feet[0]).abs() < 0.005 && f(&rest_feet[1]).abs() < 0.005, "standing: {rest_feet}");
 
@@ -71,7 +81,8 @@ fn a_mixamo_convention_walk_retargeted_in_three_js_keeps_the_hips_at_height_and_
         }
         assert!(contacts[0] >= 8 && contacts[1] >= 8, "seed {seed}: contact frames {contacts:?}");
         figures.push(format!(
-            "seed {seed} (hips {:.3} m): hips within {:.1} mm, planted feet within {:.1} mm over {contacts:?} contact frames",
+            "seed {seed} (hips {:.3} m): frames within {worst_twist:.1} degrees ({worst_bone}), hips within {:.1} mm, \
+             planted feet within {:.1} mm over {contacts:?} contact frames",
             f(&seen["targetHipsRest"]),
             hips_worst * 1000.0,
             feet_worst * 1000.0
