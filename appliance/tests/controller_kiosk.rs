@@ -155,7 +155,7 @@ fn a_missing_controller_is_a_warning_and_the_touchscreen_path_works() {
         let parts = Box::new(|| {
             Ok((
                 Box::new(kiosk_support::FakeBooth::new()) as Box<dyn pipeline::Booth>,
-                Box::new(kiosk_support::FakePipeline { faults: None }) as Box<dyn pipeline::Pipeline>,
+                Box::new(kiosk_support::FakePipeline { faults: None, vrm: false }) as Box<dyn pipeline::Pipeline>,
             ))
         });
         if let Err(e) = serve(options, parts, Arc::new(Faults::default()), false) {

@@ -7,8 +7,11 @@ mod kiosk_support;
 
 use kiosk_support::*;
 use lifelike_appliance::kiosk::api::{Command, ErrorCause, State};
+use lifelike_appliance::kiosk::export::sha256_hex;
+use lifelike_appliance::kiosk::export_name;
 use lifelike_appliance::kiosk::journal::Journal;
 use lifelike_appliance::kiosk::machine::{Effect, Event, Timeouts, in_session, timeout, transition};
+use lifelike_core::export::Format;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -272,6 +275,85 @@ fn full_stick_by_file_size_limit_and_by_free_space() {
     }
     check_agreement(&dir, &told);
     kill9(&mut daemon);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn format_both_exports_the_pair_or_nothing_when_the_stick_fills_is_pulled_or_the_daemon_dies_between() {
+    let dir = booth_dir("both", 30.0);
+    let toml = std::fs::read_to_string(dir.join("kiosk.toml")).unwrap() + "\n[export]\nformat = \"both\"\n";
+    std::fs::write(dir.join("kiosk.toml"), toml).unwrap();
+    let stick = dir.join("stick");
+    let names = |s: u64| [Format::Glb, Format::Vrm].map(|f| export_name("lifelike-avatar-{session}", s, f));
+    let on_stick = || std::fs::read_dir(&stick).map(|d| d.count()).unwrap_or(0);
+    let mut daemon = spawn_daemon(&dir, CHILD, None, None);
+    let mut c = connect(&dir);
+    let mut told = Vec::new();
+    let mut exported = Vec::new();
+    // 1: full after the GLB: a file-size limit that the 3 MB GLB passes and the 4 MB VRM does not.
+    let session = to_preview(&mut c, &mut told);
+    touch(&dir, "pause-export.between");
+    cmd(&mut c, Command::Export);
+    wait_paused(&dir, "export.between");
+    assert!(stick.join(&names(session)[0]).exists(), "the GLB is on the stick before the VRM is written");
+    let limit = |pid: u32, bytes: u64| {
+        let l = libc::rlimit { rlim_cur: bytes, rlim_max: libc::RLIM_INFINITY };
+        // SAFETY: prlimit on our own child with a valid struct.
+        assert_eq!(unsafe { libc::prlimit(pid as i32, libc::RLIMIT_FSIZE, &l, std::ptr::null_mut()) }, 0);
+    };
+    limit(daemon.id(), (GLB_BYTES + (1 << 19)) as u64);
+    clear(&dir, "pause-export.between");
+    let (_, s) = until(&mut c, &mut told, |s| !matches!(s, State::Export));
+    assert!(matches!(s, State::Error { cause: ErrorCause::StickFull, .. }), "{s:?}");
+    assert_eq!(on_stick(), 0, "the GLB went again: no half pair on the stick");
+    assert_eq!(check_agreement(&dir, &told), Some(session), "both files stay in the spool");
+    limit(daemon.id(), libc::RLIM_INFINITY);
+    cmd(&mut c, Command::Export);
+    until(&mut c, &mut told, is("done"));
+    assert_eq!(check_agreement(&dir, &told), None);
+    exported.push(session);
+    cmd(&mut c, Command::Dismiss);
+    // 2: the stick pulled after the GLB: told, nothing claimed, retried onto the stick plugged in again.
+    let session = to_preview(&mut c, &mut told);
+    touch(&dir, "pause-export.between");
+    cmd(&mut c, Command::Export);
+    wait_paused(&dir, "export.between");
+    std::fs::rename(&stick, dir.join("pulled")).unwrap();
+    clear(&dir, "pause-export.between");
+    let (_, s) = until(&mut c, &mut told, |s| !matches!(s, State::Export));
+    assert!(matches!(s, State::Error { cause: ErrorCause::StickPulled, .. }), "{s:?}");
+    // The pulled stick holds this visit's GLB alone, which the journal does not claim as exported; the guest
+    // deletes it and plugs the stick in again (the first visit's pair still on it).
+    assert_eq!(outcome(&dir, session), None);
+    std::fs::remove_file(dir.join("pulled").join(&names(session)[0])).unwrap();
+    std::fs::rename(dir.join("pulled"), &stick).unwrap();
+    assert_eq!(check_agreement(&dir, &told), Some(session));
+    cmd(&mut c, Command::Dismiss);
+    until(&mut c, &mut told, is("done"));
+    exported.push(session);
+    cmd(&mut c, Command::Dismiss);
+    // 3: killed between the two: the restart removes the lone GLB and offers the visit again.
+    let session = to_preview(&mut c, &mut told);
+    touch(&dir, "pause-export.between");
+    cmd(&mut c, Command::Export);
+    wait_paused(&dir, "export.between");
+    kill9(&mut daemon);
+    clear(&dir, "pause-export.between");
+    clear(&dir, "paused-export.between");
+    assert!(stick.join(&names(session)[0]).exists() && !stick.join(&names(session)[1]).exists());
+    assert!(restart_and_settle(&dir, &mut told), "the visit is offered again");
+    exported.push(session);
+    // The journal lists both files of every export, on the stick with their hashes.
+    let journal = Journal::open(&dir.join("journal.sqlite")).unwrap();
+    let listed = journal.live_files("stick").unwrap();
+    for s in &exported {
+        assert_eq!(outcome(&dir, *s).as_deref(), Some("exported"));
+        for name in names(*s) {
+            let row = listed.iter().find(|r| r.path.ends_with(&name)).unwrap_or_else(|| panic!("{name}: {listed:?}"));
+            assert_eq!(row.sha256, sha256_hex(&std::fs::read(stick.join(&name)).unwrap()), "{name}");
+        }
+    }
+    assert_eq!((listed.len(), on_stick()), (6, 6));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

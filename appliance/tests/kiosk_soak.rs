@@ -39,3 +39,62 @@ fn three_automatic_guests_export_valid_avatars_and_leave_nothing_behind() {
     assert!(stdout.contains("3 automatic guests: 3 exported and validated"), "{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `export.format = "both"`: one real visit ends with the GLB and the VRM on the stick, each read there by the
+/// automatic guest, parsed as glTF and passed by the Khronos validator (0 errors, 0 warnings; the VRM's
+/// `VRMC_vrm` is an extension the validator only notes as an info), and the journal lists both with their
+/// hashes. The guest takes both home (removes them), as in the soak.
+#[test]
+fn a_visit_with_format_both_exports_a_valid_glb_and_vrm_and_journals_both() {
+    assert!(
+        std::env::var_os("GLTF_VALIDATOR_MODULE").is_some(),
+        "GLTF_VALIDATOR_MODULE is not set: run the tests with the env `cargo xtask setup` prints"
+    );
+    let dir = std::env::temp_dir().join(format!("lifelike-kiosk-both-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("kiosk.toml");
+    std::fs::write(&config, "[export]\nformat = \"both\"\n").unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lifelike"))
+        .args(["kiosk", "--camera", "sim", "--auto-guests", "1", "--profile", "small", "--config"])
+        .arg(&config)
+        .arg("--dir")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    let guest = &summary["guests"][0];
+    assert_eq!(guest["outcome"], "exported", "{guest}");
+    assert_eq!(guest["glb_valid"], true, "{guest}");
+    let files = guest["files"].as_array().unwrap();
+    let names: Vec<&str> = files.iter().map(|f| f["file"].as_str().unwrap()).collect();
+    assert_eq!(names, ["lifelike-avatar-000001.glb", "lifelike-avatar-000001.vrm"], "{guest}");
+    for f in files {
+        assert_eq!(
+            (f["valid"].as_bool(), &f["validator"]["errors"], &f["validator"]["warnings"]),
+            (Some(true), &0.into(), &0.into()),
+            "{f}"
+        );
+    }
+    assert!(files[1]["validator"]["infos"].as_u64().unwrap() >= 1, "VRMC_vrm noted: {}", files[1]);
+    assert_eq!(summary["validator"]["files"], 2);
+    assert_eq!(summary["exports"], 1);
+    assert_eq!(summary["spool_folders_left"], 0);
+    let journal = lifelike_appliance::kiosk::journal::Journal::open(&dir.join("journal.sqlite")).unwrap();
+    let session = journal.session(1).unwrap().unwrap();
+    assert_eq!(session.outcome.as_deref(), Some("exported"));
+    assert_eq!(session.export_vrm_file.as_deref(), Some("lifelike-avatar-000001.vrm"));
+    let stick = journal.live_files("stick").unwrap();
+    let mut listed: Vec<(String, &str)> = stick
+        .iter()
+        .map(|r| (std::path::Path::new(&r.path).file_name().unwrap().to_string_lossy().into_owned(), r.sha256.as_str()))
+        .collect();
+    listed.sort();
+    assert_eq!(listed.len(), 2, "{stick:?}");
+    assert_eq!(listed[0], ("lifelike-avatar-000001.glb".into(), session.glb_sha256.as_deref().unwrap()));
+    assert_eq!(listed[1], ("lifelike-avatar-000001.vrm".into(), session.vrm_sha256.as_deref().unwrap()));
+    assert_ne!(listed[0].1, listed[1].1, "two different files");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -92,9 +92,9 @@ unmount = true
 # Who made the avatar, written into each file's copyright line beside "the person pictured" (who owns their
 # likeness) and the body model's CC0 licence: the booth's or the event's name. Empty: not written.
 made_by = ""
-# The file each guest takes home: "glb" (glTF binary, for viewers, Blender, game engines) or "vrm" (VRM 1.0,
-# for avatar apps: VRChat, VTuber tools, three-vrm). `lifelike reconstruct --format both` writes both; the
-# kiosk exports one file a guest.
+# The file each guest takes home: "glb" (glTF binary, for viewers, Blender, game engines), "vrm" (VRM 1.0,
+# for avatar apps: VRChat, VTuber tools, three-vrm) or "both" (the GLB and the VRM beside it, same name; the
+# export counts as done only once both are on the stick and read back).
 format = "glb"
 # The file's name on the stick, without its extension (.glb or .vrm follows the format). {session} is the
 # visit's number, six digits (it keeps the names apart, so it must be there); letters, digits, '-', '_' and '.'
@@ -213,7 +213,7 @@ pub struct Config {
     pub group: Option<String>,
     /// `export.made_by`: written into every avatar's copyright metadata.
     pub made_by: Option<String>,
-    /// `export.format`: GLB or VRM (never both: the kiosk exports one file a guest).
+    /// `export.format`: GLB, VRM, or both (the pair exported together).
     pub export_format: Format,
     /// `export.file_name`: the name on the stick without extension, `{session}` in it.
     pub file_name: String,
@@ -482,15 +482,10 @@ impl Config {
         let export_format = match r.string("export", "format")?.as_str() {
             "glb" => Format::Glb,
             "vrm" => Format::Vrm,
-            "both" => {
-                return Err(r.err(
-                    "export",
-                    "format",
-                    "\"both\" is for `lifelike reconstruct --format both`: the kiosk exports one file a guest; \
-                     choose \"glb\" or \"vrm\"",
-                ));
+            "both" => Format::Both,
+            other => {
+                return Err(r.err("export", "format", &format!("\"{other}\": expected \"glb\", \"vrm\" or \"both\"")));
             }
-            other => return Err(r.err("export", "format", &format!("\"{other}\": expected \"glb\" or \"vrm\""))),
         };
         let file_name = r.string("export", "file_name")?;
         let plain = file_name.replace("{session}", "");
@@ -617,8 +612,10 @@ mod tests {
         .unwrap();
         assert_eq!((c.texture_size, c.export_format, c.file_name.as_str()), (2048, Format::Vrm, "party.{session}"));
         assert_eq!((c.vrm_licence.avatar_permission.as_str(), c.vrm_licence.allow_redistribution), ("everyone", true));
-        let e = Config::parse("[export]\n\nformat = \"both\"\n", Path::new("k.toml")).unwrap_err();
-        assert!(e.starts_with("k.toml:3: `export.format`: \"both\" is for `lifelike reconstruct"), "{e}");
+        assert_eq!(
+            Config::parse("[export]\nformat = \"both\"\n", Path::new("k.toml")).unwrap().export_format,
+            Format::Both
+        );
         let e = Config::parse("[export]\nformat = \"fbx\"\n", Path::new("k.toml")).unwrap_err();
         assert!(e.starts_with("k.toml:2: `export.format`: \"fbx\""), "{e}");
         for bad in ["avatar", "../{session}", "a b {session}", ".{session}"] {

@@ -1,5 +1,6 @@
-//! USB export: find the stick, check its free space, write the GLB atomically (`storage::write_atomically`), read
-//! it back and compare the hash, flush, and unmount a real stick so the guest may pull it.
+//! USB export: find the stick, check its free space, write the GLB (and with `export.format = "both"` the VRM
+//! beside it) atomically (`storage::write_atomically`), read each back and compare the hash, flush, and unmount a
+//! real stick so the guest may pull it.
 
 use super::api::ErrorCause;
 use crate::storage::write_atomically;
@@ -78,11 +79,19 @@ pub fn is_partial(name: &str) -> bool {
     name.starts_with('.') && name.contains(".partial-")
 }
 
-/// Writes `bytes` as `stick/name`, verifies it and flushes. Returns the file's path.
-pub fn export(stick: &Stick, name: &str, bytes: &[u8], sha256: &str) -> Result<PathBuf, ExportError> {
-    let path = stick.folder.join(name);
-    // Room for the temporary beside the final file, plus a margin for the file system's own blocks.
-    let needed = bytes.len() as u64 + 1024 * 1024;
+/// One file of an export: its name on the stick, its bytes and their sha256.
+pub struct StickFile<'a> {
+    pub name: &'a str,
+    pub bytes: &'a [u8],
+    pub sha256: &'a str,
+}
+
+/// Writes every file to the stick, verifies each and flushes; returns their paths. All or nothing: when one fails
+/// (a full stick, a pulled one, a bad read-back), those this call already wrote are removed again, so the stick
+/// never holds half a pair that looks finished. `before(i)` runs before the i-th file is written (fault points).
+pub fn export(stick: &Stick, files: &[StickFile], before: &mut dyn FnMut(usize)) -> Result<Vec<PathBuf>, ExportError> {
+    // Room for every file (each temporary becomes its final file), plus a margin for the file system's own blocks.
+    let needed = files.iter().map(|f| f.bytes.len() as u64).sum::<u64>() + 1024 * 1024;
     match free_bytes(&stick.folder) {
         Ok(free) if free < needed => {
             return Err(fail(
@@ -97,14 +106,37 @@ pub fn export(stick: &Stick, name: &str, bytes: &[u8], sha256: &str) -> Result<P
         Ok(_) => {}
         Err(e) => return Err(fail(ErrorCause::StickPulled, format!("the stick went away: {e}"))),
     }
-    write_atomically(&path, bytes).map_err(|e| classify(&stick.folder, e))?;
+    let mut written = Vec::new();
+    for (i, f) in files.iter().enumerate() {
+        before(i);
+        match write_verified(stick, f) {
+            Ok(path) => written.push(path),
+            Err(e) => {
+                for p in &written {
+                    let _ = std::fs::remove_file(p);
+                }
+                return Err(e);
+            }
+        }
+    }
+    if let Err(e) = flush(&stick.folder) {
+        for p in &written {
+            let _ = std::fs::remove_file(p);
+        }
+        return Err(classify(&stick.folder, e));
+    }
+    Ok(written)
+}
+
+fn write_verified(stick: &Stick, f: &StickFile) -> Result<PathBuf, ExportError> {
+    let path = stick.folder.join(f.name);
+    write_atomically(&path, f.bytes).map_err(|e| classify(&stick.folder, e))?;
     // Read back through a fresh open: what is on the stick, not what we meant to write.
     let back = std::fs::read(&path).map_err(|e| classify(&stick.folder, e))?;
-    if sha256_hex(&back) != sha256 {
+    if sha256_hex(&back) != f.sha256 {
         let _ = std::fs::remove_file(&path);
-        return Err(fail(ErrorCause::StickPulled, "the file on the stick does not read back the same".into()));
+        return Err(fail(ErrorCause::StickPulled, format!("{} on the stick does not read back the same", f.name)));
     }
-    flush(&stick.folder).map_err(|e| classify(&stick.folder, e))?;
     Ok(path)
 }
 

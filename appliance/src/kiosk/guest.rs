@@ -1,9 +1,11 @@
 //! The automatic guest (`lifelike kiosk --auto-guests N`): a client of the same API the UI uses. Each guest
 //! starts, consents, waits for the pose guide, captures, waits for the avatar, exports it and checks the file on
 //! the stick; the summary has per guest the outcome, the time spent in each state, which avatar was written, RSS
-//! and open descriptors, and (with `GLTF_VALIDATOR_MODULE` set) what the Khronos glTF-Validator found in the file.
+//! and open descriptors, and (with `GLTF_VALIDATOR_MODULE` set) what the Khronos glTF-Validator found in each file
+//! (with `export.format = "both"` the GLB the daemon names and the VRM beside it).
 
 use super::api::{Body, Command, Message, Request, State, parse_message};
+use lifelike_core::export::Format;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::Path;
@@ -100,15 +102,26 @@ fn validate_glb(bytes: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
-/// Drives `guests` visits, then reports. The daemon must be listening on `socket`.
-/// With `real_avatars` each exported file is checked as glTF and then removed from the stick (the guest took it
-/// home), so a long soak does not fill the stick; without, files are only checked to be there.
+/// The files of one export: the one the daemon names in `done` and, with format both, the VRM beside it (same
+/// name, `.vrm`).
+fn exported_files(file: &str, format: Format) -> Vec<String> {
+    let mut files = vec![file.to_string()];
+    if format == Format::Both {
+        files.push(format!("{}.vrm", file.strip_suffix(".glb").unwrap_or(file)));
+    }
+    files
+}
+
+/// Drives `guests` visits, then reports. The daemon must be listening on `socket`; `format` is its
+/// `export.format`. With `real_avatars` each exported file is checked as glTF and then removed from the stick
+/// (the guest took it home), so a long soak does not fill the stick; without, files are only checked to be there.
 pub fn run(
     socket: &Path,
     guests: u64,
     stick: Option<&Path>,
     spool: &Path,
     real_avatars: bool,
+    format: Format,
 ) -> Result<Summary, String> {
     let long = Duration::from_secs(600);
     let mut c = Client::connect(socket)?;
@@ -164,44 +177,56 @@ pub fn run(
         })();
         let row = match outcome {
             Ok((file, glb_bytes, avatar)) => {
-                let bytes =
-                    stick.map(|d| std::fs::read(d.join(&file))).transpose().map_err(|e| format!("{file}: {e}"))?;
-                let mut validated = bytes.as_deref().map(|b| if real_avatars { validate_glb(b) } else { Ok(()) });
-                // The Khronos validator on the file as it is on the stick; its errors fail the guest, warnings
-                // are counted (the soak asserts none of either).
-                let khronos = match (&validator, stick) {
-                    (Some(module), Some(d)) => {
-                        let findings = super::gltf_validator::validate(module, &d.join(&file));
-                        match &findings {
-                            Ok(f) => {
-                                validator_runs += 1;
-                                validator_errors += f.errors;
-                                validator_warnings += f.warnings;
-                                if f.errors > 0 && matches!(validated, Some(Ok(()))) {
-                                    validated = Some(Err(format!("glTF-Validator: {}", f.messages.join("; "))));
+                // Each file as it is on the stick: parsed as glTF, then the Khronos validator; its errors fail the
+                // guest, warnings are counted (the soak asserts none of either).
+                let mut checked = Vec::new();
+                for name in exported_files(&file, format) {
+                    let bytes =
+                        stick.map(|d| std::fs::read(d.join(&name))).transpose().map_err(|e| format!("{name}: {e}"))?;
+                    let mut validated = bytes.as_deref().map(|b| if real_avatars { validate_glb(b) } else { Ok(()) });
+                    let khronos = match (&validator, stick) {
+                        (Some(module), Some(d)) => {
+                            let findings = super::gltf_validator::validate(module, &d.join(&name));
+                            match &findings {
+                                Ok(f) => {
+                                    validator_runs += 1;
+                                    validator_errors += f.errors;
+                                    validator_warnings += f.warnings;
+                                    if f.errors > 0 && matches!(validated, Some(Ok(()))) {
+                                        validated = Some(Err(format!("glTF-Validator: {}", f.messages.join("; "))));
+                                    }
                                 }
+                                Err(e) => validated = Some(Err(e.clone())),
                             }
-                            Err(e) => validated = Some(Err(e.clone())),
+                            match findings {
+                                Ok(f) => serde_json::json!({"errors": f.errors, "warnings": f.warnings,
+                                    "infos": f.infos, "hints": f.hints, "messages": f.messages}),
+                                Err(e) => serde_json::json!({"failed": e}),
+                            }
                         }
-                        match findings {
-                            Ok(f) => serde_json::json!({"errors": f.errors, "warnings": f.warnings, "infos": f.infos,
-                                "hints": f.hints, "messages": f.messages}),
-                            Err(e) => serde_json::json!({"failed": e}),
-                        }
+                        _ => serde_json::Value::Null,
+                    };
+                    if let Some(d) = stick.filter(|_| real_avatars) {
+                        let _ = std::fs::remove_file(d.join(&name));
                     }
-                    _ => serde_json::Value::Null,
-                };
-                if !matches!(validated, Some(Ok(()))) {
+                    checked.push((name, validated, khronos));
+                }
+                let valid = checked.iter().all(|c| matches!(c.1, Some(Ok(()))));
+                if !valid {
                     failures += 1;
                 }
-                if let Some(d) = stick.filter(|_| real_avatars) {
-                    let _ = std::fs::remove_file(d.join(&file));
-                }
+                let error = checked.iter().find_map(|c| c.1.clone().and_then(|v| v.err()));
+                let files: Vec<serde_json::Value> = checked
+                    .iter()
+                    .map(|(name, validated, khronos)| {
+                        serde_json::json!({"file": name, "valid": matches!(validated, Some(Ok(()))),
+                            "validator": khronos})
+                    })
+                    .collect();
                 serde_json::json!({
                     "guest": guest, "session": session, "outcome": "exported", "file": file, "glb_bytes": glb_bytes,
-                    "glb_valid": matches!(validated, Some(Ok(()))),
-                    "glb_error": validated.and_then(|v| v.err()), "pose_ready": pose_ready, "avatar": avatar,
-                    "validator": khronos,
+                    "glb_valid": valid, "glb_error": error, "pose_ready": pose_ready, "avatar": avatar,
+                    "validator": checked[0].2, "files": files,
                     "ms": times, "rss_kb": super::rss_kb(), "open_fds": super::open_fds(),
                 })
             }

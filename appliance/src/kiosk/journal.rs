@@ -1,7 +1,8 @@
 //! The session journal: SQLite in WAL mode with `synchronous=FULL`, so a committed row survives `kill -9` and a
 //! power cut. Sessions, every state transition, the files of a visit with their sha256, counters and stage times.
 //! The daemon commits a state change here before it tells anyone about it, so the journal always knows at least
-//! what the guest was told.
+//! what the guest was told. With `export.format = "both"` a session has two files (the GLB and the VRM), set,
+//! exported and journaled as done together.
 
 use lifelike_core::pipeline::AvatarKind;
 use rusqlite::{Connection, OptionalExtension, params};
@@ -35,6 +36,12 @@ pub struct SessionRow {
     pub glb_sha256: Option<String>,
     pub glb_bytes: Option<u64>,
     pub export: ExportState,
+    /// `export.format = "both"`: the VRM beside the GLB in the spool.
+    pub vrm_sha256: Option<String>,
+    pub vrm_bytes: Option<u64>,
+    /// `export.format = "both"`: the VRM's name on the stick (its hash is `vrm_sha256`), set with the export's
+    /// start; the export is done only with both files.
+    pub export_vrm_file: Option<String>,
     /// `clothed` or `body_prior` once the avatar was written.
     pub avatar_kind: Option<String>,
     /// Why the body prior was written instead of the clothed surface.
@@ -71,7 +78,10 @@ CREATE TABLE IF NOT EXISTS sessions (
     export_file TEXT,
     export_sha256 TEXT,
     avatar_kind TEXT,
-    avatar_reason TEXT
+    avatar_reason TEXT,
+    vrm_sha256 TEXT,
+    vrm_bytes INTEGER,
+    export_vrm_file TEXT
 );
 CREATE TABLE IF NOT EXISTS transitions (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -107,16 +117,24 @@ impl Journal {
         db.execute_batch("PRAGMA synchronous=FULL; PRAGMA foreign_keys=ON;").map_err(sql)?;
         db.busy_timeout(std::time::Duration::from_secs(5)).map_err(sql)?;
         db.execute_batch(SCHEMA).map_err(sql)?;
-        // Journals written before the avatar kind was recorded gain its columns (empty for their old sessions).
-        let has_kind: bool = db
-            .query_row("SELECT COUNT(*) FROM pragma_table_info('sessions') WHERE name = 'avatar_kind'", [], |r| {
-                r.get::<_, i64>(0)
-            })
-            .map_err(sql)?
-            > 0;
-        if !has_kind {
+        // Journals written before the avatar kind (and then the VRM beside the GLB) was recorded gain the
+        // columns, empty for their old sessions.
+        let has = |column: &str| -> Result<bool, String> {
+            let n: i64 = db
+                .query_row("SELECT COUNT(*) FROM pragma_table_info('sessions') WHERE name = ?1", [column], |r| r.get(0))
+                .map_err(sql)?;
+            Ok(n > 0)
+        };
+        if !has("avatar_kind")? {
             db.execute_batch(
                 "ALTER TABLE sessions ADD COLUMN avatar_kind TEXT; ALTER TABLE sessions ADD COLUMN avatar_reason TEXT;",
+            )
+            .map_err(sql)?;
+        }
+        if !has("vrm_sha256")? {
+            db.execute_batch(
+                "ALTER TABLE sessions ADD COLUMN vrm_sha256 TEXT; ALTER TABLE sessions ADD COLUMN vrm_bytes INTEGER;
+                 ALTER TABLE sessions ADD COLUMN export_vrm_file TEXT;",
             )
             .map_err(sql)?;
         }
@@ -183,16 +201,25 @@ impl Journal {
         Ok(())
     }
 
-    /// The avatar is in the spool: its hash and size, and which kind it is (`pipeline::AvatarKind`), counted.
-    pub fn set_glb(&mut self, session: u64, sha256: &str, bytes: u64, kind: &AvatarKind) -> Result<(), String> {
+    /// The avatar is in the spool: its hash and size (and the VRM's beside it, in the same transaction), and
+    /// which kind it is (`pipeline::AvatarKind`), counted.
+    pub fn set_glb(
+        &mut self,
+        session: u64,
+        sha256: &str,
+        bytes: u64,
+        vrm: Option<(&str, u64)>,
+        kind: &AvatarKind,
+    ) -> Result<(), String> {
         let (name, reason, counter) = match kind {
             AvatarKind::Clothed => ("clothed", None, "clothed_avatars"),
             AvatarKind::BodyPrior { reason } => ("body_prior", Some(reason.as_str()), "body_prior_avatars"),
         };
         let tx = self.db.transaction().map_err(sql)?;
         tx.execute(
-            "UPDATE sessions SET glb_sha256 = ?1, glb_bytes = ?2, avatar_kind = ?3, avatar_reason = ?4 WHERE id = ?5",
-            params![sha256, bytes as i64, name, reason, session as i64],
+            "UPDATE sessions SET glb_sha256 = ?1, glb_bytes = ?2, avatar_kind = ?3, avatar_reason = ?4,
+             vrm_sha256 = ?5, vrm_bytes = ?6 WHERE id = ?7",
+            params![sha256, bytes as i64, name, reason, vrm.map(|v| v.0), vrm.map(|v| v.1 as i64), session as i64],
         )
         .map_err(sql)?;
         bump(&tx, counter, 1)?;
@@ -228,25 +255,36 @@ impl Journal {
         rows.collect::<Result<Vec<_>, _>>().map_err(sql)
     }
 
-    pub fn export_started(&mut self, session: u64, file: &str, sha256: &str) -> Result<(), String> {
+    /// About to write `file` (and `vrm_file`, the VRM beside it, whose hash `set_glb` recorded).
+    pub fn export_started(
+        &mut self,
+        session: u64,
+        file: &str,
+        sha256: &str,
+        vrm_file: Option<&str>,
+    ) -> Result<(), String> {
         self.db
             .execute(
-                "UPDATE sessions SET export_state = 'started', export_file = ?1, export_sha256 = ?2 WHERE id = ?3",
-                params![file, sha256, session as i64],
+                "UPDATE sessions SET export_state = 'started', export_file = ?1, export_sha256 = ?2,
+                 export_vrm_file = ?3 WHERE id = ?4",
+                params![file, sha256, vrm_file, session as i64],
             )
             .map_err(sql)?;
         Ok(())
     }
 
-    /// The export is on the stick, read back and flushed: from here on it is promised to the guest.
-    pub fn export_done(&mut self, session: u64, stick_path: &str, sha256: &str, bytes: u64) -> Result<(), String> {
+    /// The export is on the stick, read back and flushed: from here on it is promised to the guest. `files`:
+    /// (path on the stick, sha256, bytes) of every file of the export, journaled in one transaction.
+    pub fn export_done(&mut self, session: u64, files: &[(String, String, u64)]) -> Result<(), String> {
         let tx = self.db.transaction().map_err(sql)?;
         tx.execute("UPDATE sessions SET export_state = 'done' WHERE id = ?1", params![session as i64]).map_err(sql)?;
-        tx.execute(
-            "INSERT OR REPLACE INTO files (session, place, path, sha256, bytes) VALUES (?1, 'stick', ?2, ?3, ?4)",
-            params![session as i64, stick_path, sha256, bytes as i64],
-        )
-        .map_err(sql)?;
+        for (stick_path, sha256, bytes) in files {
+            tx.execute(
+                "INSERT OR REPLACE INTO files (session, place, path, sha256, bytes) VALUES (?1, 'stick', ?2, ?3, ?4)",
+                params![session as i64, stick_path, sha256, *bytes as i64],
+            )
+            .map_err(sql)?;
+        }
         tx.commit().map_err(sql)
     }
 
@@ -291,7 +329,7 @@ impl Journal {
             .db
             .prepare(&format!(
                 "SELECT id, state, outcome, glb_sha256, glb_bytes, export_state, export_file, export_sha256,
-                 avatar_kind, avatar_reason FROM sessions WHERE {condition} ORDER BY id"
+                 avatar_kind, avatar_reason, vrm_sha256, vrm_bytes, export_vrm_file FROM sessions WHERE {condition} ORDER BY id"
             ))
             .map_err(sql)?;
         let rows = q
@@ -310,6 +348,9 @@ impl Journal {
                     export,
                     avatar_kind: r.get(8)?,
                     avatar_reason: r.get(9)?,
+                    vrm_sha256: r.get(10)?,
+                    vrm_bytes: r.get::<_, Option<i64>>(11)?.map(|b| b as u64),
+                    export_vrm_file: r.get(12)?,
                 })
             })
             .map_err(sql)?;

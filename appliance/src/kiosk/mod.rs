@@ -118,19 +118,42 @@ pub enum Input {
 
 pub enum WorkerResult {
     Event(Event),
-    Frame { width: u32, height: u32, jpeg: Vec<u8> },
+    Frame {
+        width: u32,
+        height: u32,
+        jpeg: Vec<u8>,
+    },
     Files(Vec<FileRow>),
-    Glb { sha256: String, bytes: u64, kind: AvatarKind, stage_ms: Vec<(String, f64)> },
-    StickFile { path: String, sha256: String, bytes: u64 },
+    /// The avatar in the spool; `vrm`: the VRM beside it (sha256, bytes) with `export.format = "both"`.
+    Glb {
+        sha256: String,
+        bytes: u64,
+        vrm: Option<(String, u64)>,
+        kind: AvatarKind,
+        stage_ms: Vec<(String, f64)>,
+    },
+    /// Every file of the export on the stick, read back and flushed: (path, sha256, bytes).
+    StickFiles(Vec<(String, String, u64)>),
 }
 
 enum Job {
     NewGuest(u64),
     Preview(u64),
     StopPreview,
-    Capture { session: u64, dir: PathBuf },
-    Reconstruct { session: u64, dir: PathBuf },
-    Export { session: u64, glb: PathBuf, name: String, sha256: String },
+    Capture {
+        session: u64,
+        dir: PathBuf,
+    },
+    Reconstruct {
+        session: u64,
+        dir: PathBuf,
+    },
+    /// The files to put on the stick: (spool path, name on the stick, sha256); the first is the one the guest is
+    /// told of.
+    Export {
+        session: u64,
+        files: Vec<(PathBuf, String, String)>,
+    },
     ProbeCamera,
 }
 
@@ -142,6 +165,8 @@ pub fn export_name(pattern: &str, session: u64, format: Format) -> String {
 }
 
 pub const GLB_NAME: &str = "avatar.glb";
+/// The VRM beside the GLB in the spool (`export.format = "both"`).
+pub const VRM_NAME: &str = "avatar.vrm";
 
 pub type Parts = (Box<dyn Booth>, Box<dyn Pipeline>);
 pub type PartsFactory = Box<dyn FnOnce() -> Result<Parts, String> + Send>;
@@ -275,25 +300,49 @@ impl Kiosk {
         let open = self.journal.open_sessions()?;
         let mut resume = None;
         for (k, s) in open.iter().enumerate() {
-            let started = match &s.export {
-                ExportState::Started { file, sha256 } | ExportState::Done { file, sha256 } => Some((file, sha256)),
-                ExportState::None => None,
+            // Every file the export set out to write, with its hash (a VRM beside the GLB with format both).
+            let mut started = match &s.export {
+                ExportState::Started { file, sha256 } | ExportState::Done { file, sha256 } => vec![(file, sha256)],
+                ExportState::None => Vec::new(),
             };
-            // A completed write is kept and counted once, whether or not the daemon lived to journal it.
-            if let (Some((file, sha)), Some(stick)) = (started, &stick) {
-                let path = stick.folder.join(file);
-                if std::fs::read(&path).is_ok_and(|b| &sha256_hex(&b) == sha) {
+            if let (false, Some(file), Some(sha)) = (started.is_empty(), &s.export_vrm_file, &s.vrm_sha256) {
+                started.push((file, sha));
+            }
+            // A completed write is kept and counted once, whether or not the daemon lived to journal it; it is
+            // complete only with every file of it on the stick.
+            if let (false, Some(stick)) = (started.is_empty(), &stick) {
+                let intact: Vec<bool> = started
+                    .iter()
+                    .map(|(file, sha)| std::fs::read(stick.folder.join(file)).is_ok_and(|b| &sha256_hex(&b) == *sha))
+                    .collect();
+                if intact.iter().all(|&i| i) {
                     let _ = export::flush(&stick.folder);
-                    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                    let files: Vec<(String, String, u64)> = started
+                        .iter()
+                        .map(|(file, sha)| {
+                            let path = stick.folder.join(file);
+                            let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                            (path.to_string_lossy().into_owned(), sha.to_string(), bytes)
+                        })
+                        .collect();
                     self.faults.step();
-                    self.journal.export_done(s.id, &path.to_string_lossy(), sha, bytes)?;
+                    self.journal.export_done(s.id, &files)?;
                     self.close(s.id, Outcome::Exported)?;
                     continue;
                 }
+                // Half a pair (the daemon died between the two files): ours by name and hash, and not promised
+                // to anyone, so it goes; the export starts again from the spool.
+                for ((file, _), _) in started.iter().zip(&intact).filter(|(_, i)| **i) {
+                    let _ = std::fs::remove_file(stick.folder.join(file));
+                    log(&format!("removed {file}, half of an unfinished export, from the stick"));
+                }
             }
-            let glb = self.spool.dir(s.id).join(GLB_NAME);
+            let intact = |name: &str, sha: &Option<String>| {
+                let path = self.spool.dir(s.id).join(name);
+                sha.as_ref().is_some_and(|sha| std::fs::read(&path).is_ok_and(|b| &sha256_hex(&b) == sha))
+            };
             let spooled =
-                s.glb_sha256.as_ref().is_some_and(|sha| std::fs::read(&glb).is_ok_and(|b| &sha256_hex(&b) == sha));
+                intact(GLB_NAME, &s.glb_sha256) && (s.vrm_sha256.is_none() || intact(VRM_NAME, &s.vrm_sha256));
             if spooled && k == open.len() - 1 {
                 resume = Some((s.id, s.glb_bytes.unwrap_or(0)));
             } else {
@@ -425,13 +474,20 @@ impl Kiosk {
             }
             Effect::Export => {
                 if let Some(s) = session {
-                    let glb = self.spool.dir(s).join(GLB_NAME);
-                    let sha = self.journal.session(s)?.and_then(|r| r.glb_sha256).unwrap_or_default();
+                    let row = self.journal.session(s)?;
+                    let sha = row.as_ref().and_then(|r| r.glb_sha256.clone()).unwrap_or_default();
                     let name = export_name(&self.config.file_name, s, self.config.export_format);
+                    let mut files = vec![(self.spool.dir(s).join(GLB_NAME), name.clone(), sha.clone())];
+                    // With format both, the VRM beside it (a visit spooled under another format has none).
+                    let vrm = row.and_then(|r| r.vrm_sha256).filter(|_| self.config.export_format == Format::Both);
+                    let vrm_name = vrm.as_ref().map(|_| export_name(&self.config.file_name, s, Format::Vrm));
+                    if let (Some(vrm_sha), Some(vrm_name)) = (vrm, &vrm_name) {
+                        files.push((self.spool.dir(s).join(VRM_NAME), vrm_name.clone(), vrm_sha));
+                    }
                     // Journaled before the first byte reaches the stick, so a restart knows what to look for.
                     self.faults.step();
-                    self.journal.export_started(s, &name, &sha)?;
-                    let _ = self.jobs.send(Job::Export { session: s, glb, name, sha256: sha });
+                    self.journal.export_started(s, &name, &sha, vrm_name.as_deref())?;
+                    let _ = self.jobs.send(Job::Export { session: s, files });
                 }
             }
             Effect::DiscardCapture => {
@@ -559,9 +615,10 @@ impl Kiosk {
                     self.journal.record_file(&row)?;
                 }
             }
-            WorkerResult::Glb { sha256, bytes, kind, stage_ms } => {
+            WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms } => {
                 self.faults.step();
-                self.journal.set_glb(session, &sha256, bytes, &kind)?;
+                let vrm = vrm.as_ref().map(|(sha, bytes)| (sha.as_str(), *bytes));
+                self.journal.set_glb(session, &sha256, bytes, vrm, &kind)?;
                 if let AvatarKind::BodyPrior { reason } = &kind {
                     log(&format!("visit {session}: body-prior avatar ({reason})"));
                 }
@@ -570,10 +627,10 @@ impl Kiosk {
                     self.journal.stage_time(session, &stage, ms)?;
                 }
             }
-            WorkerResult::StickFile { path, sha256, bytes } => {
-                // Read back and flushed: journal it before the guest hears "done".
+            WorkerResult::StickFiles(files) => {
+                // Read back and flushed: journal them before the guest hears "done".
                 self.faults.step();
-                self.journal.export_done(session, &path, &sha256, bytes)?;
+                self.journal.export_done(session, &files)?;
                 self.faults.pause("export.journaled");
             }
         }
@@ -811,36 +868,64 @@ fn worker(
                 stage_ms.retain(|s| s.0 != "start");
                 stage_ms.push(("processing".into(), t.elapsed().as_secs_f64() * 1e3));
                 let written = result.and_then(|avatar| {
-                    let path = dir.join(GLB_NAME);
-                    faults.step();
-                    write_atomically(&path, &avatar.glb).map_err(|e| format!("spool {}: {e}", path.display()))?;
-                    Ok((path, avatar))
+                    let mut rows = Vec::new();
+                    for (name, bytes) in [(GLB_NAME, Some(&avatar.glb)), (VRM_NAME, avatar.vrm.as_ref())] {
+                        let Some(bytes) = bytes else { continue };
+                        let path = dir.join(name);
+                        faults.step();
+                        write_atomically(&path, bytes).map_err(|e| format!("spool {}: {e}", path.display()))?;
+                        rows.push(file_row(session, &path, bytes));
+                    }
+                    Ok((rows, avatar.kind))
                 });
                 match written {
-                    Ok((path, avatar)) => {
-                        let row = file_row(session, &path, &avatar.glb);
-                        send(session, WorkerResult::Files(vec![row.clone()]));
-                        let (sha256, bytes, kind) = (row.sha256, row.bytes, avatar.kind);
-                        send(session, WorkerResult::Glb { sha256, bytes, kind, stage_ms });
+                    Ok((rows, kind)) => {
+                        send(session, WorkerResult::Files(rows.clone()));
+                        let (sha256, bytes) = (rows[0].sha256.clone(), rows[0].bytes);
+                        let vrm = rows.get(1).map(|r| (r.sha256.clone(), r.bytes));
+                        send(session, WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms });
                         event(session, Event::Reconstructed { glb_bytes: bytes });
                     }
                     Err(e) => event(session, Event::ReconstructionFailed(e)),
                 }
             }
-            Some(Job::Export { session, glb, name, sha256 }) => {
+            Some(Job::Export { session, files }) => {
+                let name = files.first().map(|f| f.1.clone()).unwrap_or_default();
                 let result = (|| {
                     let stick = export::find_stick(usb.0.as_deref()).map_err(|e| (e.cause, e.message))?;
-                    let bytes = std::fs::read(&glb).map_err(|e| (ErrorCause::StickPulled, format!("spool: {e}")))?;
+                    let mut contents = Vec::new();
+                    for (spooled, _, _) in &files {
+                        let bytes = std::fs::read(spooled)
+                            .map_err(|e| (ErrorCause::StickPulled, format!("spool {}: {e}", spooled.display())))?;
+                        contents.push(bytes);
+                    }
+                    let stick_files: Vec<export::StickFile> = files
+                        .iter()
+                        .zip(&contents)
+                        .map(|((_, name, sha256), bytes)| export::StickFile { name, bytes, sha256 })
+                        .collect();
                     faults.pause("export.before_write");
                     faults.step();
-                    let path = export::export(&stick, &name, &bytes, &sha256).map_err(|e| (e.cause, e.message))?;
+                    let paths = export::export(&stick, &stick_files, &mut |i| {
+                        // Between the GLB and the VRM: a kill point, and where the tests pull or fill the stick.
+                        if i > 0 {
+                            faults.step();
+                            faults.pause("export.between");
+                        }
+                    })
+                    .map_err(|e| (e.cause, e.message))?;
                     faults.pause("export.after_write");
                     let safe = export::release(&stick, usb.1);
-                    Ok::<_, (ErrorCause, String)>((path, bytes.len() as u64, safe))
+                    let written = paths
+                        .iter()
+                        .zip(&stick_files)
+                        .map(|(p, f)| (p.to_string_lossy().into_owned(), f.sha256.to_string(), f.bytes.len() as u64))
+                        .collect::<Vec<_>>();
+                    Ok::<_, (ErrorCause, String)>((written, safe))
                 })();
                 match result {
-                    Ok((path, bytes, safe_to_remove)) => {
-                        send(session, WorkerResult::StickFile { path: path.to_string_lossy().into(), sha256, bytes });
+                    Ok((written, safe_to_remove)) => {
+                        send(session, WorkerResult::StickFiles(written));
                         event(session, Event::Exported { file: name, safe_to_remove });
                     }
                     Err((cause, message)) => event(session, Event::ExportFailed { cause, message }),
@@ -907,7 +992,7 @@ pub fn serve(
         let spool = config.spool.clone();
         let tx = kiosk.sender();
         std::thread::spawn(move || {
-            let summary = guest::run(&socket, n, stick.as_deref(), &spool, real_avatars);
+            let summary = guest::run(&socket, n, stick.as_deref(), &spool, real_avatars, config.export_format);
             let _ = tx.send(Input::Shutdown);
             summary
         })

@@ -41,9 +41,13 @@ pub struct Capture {
     pub calibration: Affine3A,
 }
 
-/// What a reconstruction wrote: the GLB and which avatar it is (the journal and the status say which).
+/// What a reconstruction wrote: the guest's file, the VRM beside it with `export.format = "both"`, and which
+/// avatar it is (the journal and the status say which).
 pub struct AvatarFile {
+    /// The GLB, or the VRM itself with `export.format = "vrm"` (a VRM is a GLB with `VRMC_vrm`).
     pub glb: Vec<u8>,
+    /// `export.format = "both"`: the VRM of the same avatar.
+    pub vrm: Option<Vec<u8>>,
     pub kind: AvatarKind,
 }
 
@@ -185,8 +189,9 @@ pub struct BoothPipeline {
     pub geometry: Option<GeometryProfile>,
     /// The copyright metadata of every file (`export.made_by`).
     pub rights: Rights,
-    /// Some: VRM 1.0 files under this licence (`export.format = "vrm"`); None: GLB.
-    pub vrm: Option<VrmLicence>,
+    /// Which files to write (`export.format`); VRMs carry `licence`.
+    pub format: Format,
+    pub licence: VrmLicence,
 }
 
 /// The booth and pipeline a configuration asks for.
@@ -203,7 +208,8 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
         texture_size: config.texture_size,
         geometry: config.geometry().profile(),
         rights: Rights { made_by: config.made_by.clone(), ..Rights::default() },
-        vrm: (config.export_format == Format::Vrm).then(|| config.vrm_licence.clone()),
+        format: config.export_format,
+        licence: config.vrm_licence.clone(),
     };
     Ok((booth, Box::new(pipeline)))
 }
@@ -261,12 +267,21 @@ impl Pipeline for BoothPipeline {
         progress(if options.geometry.is_some() { "body fit and clothed surface" } else { "body fit" }, 0.0);
         let result =
             reconstruct(&self.models, &self.body, &input, &options).map_err(|e| format!("reconstruction: {e}"))?;
-        progress(if self.vrm.is_some() { "encode VRM" } else { "encode GLB" }, 0.9);
-        let glb = match &self.vrm {
-            Some(licence) => result.avatar.to_vrm_with("lifelike-avatar", &self.rights, licence),
-            None => result.avatar.to_glb_with("lifelike-avatar", &self.rights),
-        }
-        .map_err(|e| format!("avatar export: {e}"))?;
-        Ok(AvatarFile { glb, kind: result.kind })
+        let stage = match self.format {
+            Format::Glb => "encode GLB",
+            Format::Vrm => "encode VRM",
+            Format::Both => "encode GLB and VRM",
+        };
+        progress(stage, 0.9);
+        let (avatar, name) = (&result.avatar, "lifelike-avatar");
+        let encoded = match self.format {
+            Format::Glb => avatar.to_glb_with(name, &self.rights).map(|g| (g, None)),
+            Format::Vrm => avatar.to_vrm_with(name, &self.rights, &self.licence).map(|v| (v, None)),
+            Format::Both => avatar
+                .to_glb_with(name, &self.rights)
+                .and_then(|g| Ok((g, Some(avatar.to_vrm_with(name, &self.rights, &self.licence)?)))),
+        };
+        let (glb, vrm) = encoded.map_err(|e| format!("avatar export: {e}"))?;
+        Ok(AvatarFile { glb, vrm, kind: result.kind })
     }
 }

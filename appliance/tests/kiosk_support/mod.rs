@@ -61,9 +61,11 @@ impl Booth for FakeBooth {
 }
 
 /// A pipeline whose "avatar" is a few MB derived from the photo; `reconstruct-slow` in the faults folder makes
-/// it take 3 s.
+/// it take 3 s. `vrm` (the config's `export.format = "both"`): a second file, 1 MB larger than the first (so a
+/// file-size limit between the two sizes fails the second write only).
 pub struct FakePipeline {
     pub faults: Option<PathBuf>,
+    pub vrm: bool,
 }
 
 impl Pipeline for FakePipeline {
@@ -78,15 +80,19 @@ impl Pipeline for FakePipeline {
         let seed = capture.photo.rgb.as_raw()[2] as u64 + 1;
         let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         progress("encode", 0.9);
-        let glb = (0..GLB_BYTES)
-            .map(|_| {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                x as u8
-            })
-            .collect();
-        Ok(AvatarFile { glb, kind: AvatarKind::BodyPrior { reason: "stand-in pipeline".into() } })
+        let mut bytes = |n: usize| -> Vec<u8> {
+            (0..n)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    x as u8
+                })
+                .collect()
+        };
+        let glb = bytes(GLB_BYTES);
+        let vrm = self.vrm.then(|| bytes(GLB_BYTES + (1 << 20)));
+        Ok(AvatarFile { glb, vrm, kind: AvatarKind::BodyPrior { reason: "stand-in pipeline".into() } })
     }
 }
 
@@ -96,11 +102,12 @@ pub fn child_main() {
     let config = Config::load(Path::new(&config)).expect("child config");
     let guests = std::env::var("KIOSK_CHILD_GUESTS").ok().and_then(|g| g.parse().ok());
     let faults_dir = std::env::var_os("LIFELIKE_KIOSK_FAULTS").map(PathBuf::from);
+    let vrm = config.export_format == Format::Both;
     let options = KioskOptions { config, auto_guests: guests, summary: None, controller: None };
     let parts = Box::new(move || {
         Ok((
             Box::new(FakeBooth { visit: 0 }) as Box<dyn Booth>,
-            Box::new(FakePipeline { faults: faults_dir }) as Box<dyn Pipeline>,
+            Box::new(FakePipeline { faults: faults_dir, vrm }) as Box<dyn Pipeline>,
         ))
     });
     let faults = Arc::new(Faults::from_env());
@@ -194,22 +201,30 @@ pub fn check_agreement(dir: &Path, told_done: &[u64]) -> Option<u64> {
     for name in &stick {
         assert!(!name.starts_with('.'), "a temporary on the stick: {name}");
     }
-    let mut exported = 0;
+    let (mut exported, mut files) = (0, 0);
     for s in &sessions {
-        // The default `export.file_name` and format.
-        let on_stick = stick.contains(&export_name("lifelike-avatar-{session}", s.id, Format::Glb));
+        // The default `export.file_name`; the GLB, and the VRM beside it with format both.
+        let on_stick = [Format::Glb, Format::Vrm]
+            .iter()
+            .any(|&f| stick.contains(&export_name("lifelike-avatar-{session}", s.id, f)));
         if s.outcome.as_deref() == Some("exported") {
             exported += 1;
             let ExportState::Done { file, sha256 } = &s.export else { panic!("exported without a done export: {s:?}") };
             let bytes = std::fs::read(dir.join("stick").join(file)).expect("an exported file is on the stick");
             assert_eq!(&sha256_hex(&bytes), sha256, "the stick's file is the journal's");
             assert_eq!(s.glb_sha256.as_ref(), Some(sha256));
+            files += 1;
+            if let Some(vrm) = &s.export_vrm_file {
+                let bytes = std::fs::read(dir.join("stick").join(vrm)).expect("the exported VRM is on the stick");
+                assert_eq!(Some(sha256_hex(&bytes)), s.vrm_sha256, "the stick's VRM is the journal's");
+                files += 1;
+            }
         } else {
             assert!(!on_stick, "session {} is not exported but has a file on the stick", s.id);
             assert!(!told_done.contains(&s.id), "session {} was told done but the journal says {:?}", s.id, s.outcome);
         }
     }
-    assert_eq!(stick.len(), exported, "one file per export, none repeated: {stick:?}");
+    assert_eq!(stick.len(), files, "the files of each export, none repeated: {stick:?}");
     assert_eq!(journal.counter("exports").unwrap() as usize, exported, "the exports counter");
     let spool: Vec<String> = std::fs::read_dir(dir.join("spool"))
         .map(|d| d.map(|e| e.unwrap().file_name().to_string_lossy().into()).collect())
@@ -226,6 +241,10 @@ pub fn check_agreement(dir: &Path, told_done: &[u64]) -> Option<u64> {
         let glb =
             std::fs::read(dir.join("spool").join(s.id.to_string()).join("avatar.glb")).expect("the offered avatar");
         assert_eq!(Some(sha256_hex(&glb)), s.glb_sha256, "the offered avatar is intact");
+        if s.vrm_sha256.is_some() {
+            let vrm = std::fs::read(dir.join("spool").join(s.id.to_string()).join("avatar.vrm")).expect("its VRM");
+            assert_eq!(Some(sha256_hex(&vrm)), s.vrm_sha256, "the offered VRM is intact");
+        }
     }
     open_id
 }
