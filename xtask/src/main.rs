@@ -3,6 +3,7 @@
 //! The two set-up commands of the README are `cargo xtask demo` and `cargo xtask test`; both install what they
 //! need first (see `setup`), idempotently.
 
+mod blender;
 mod body_asset;
 mod install;
 mod setup;
@@ -29,6 +30,10 @@ commands:
   install --root DIR [--debug]
                        build (release, or --debug) and lay out the booth under DIR as a package would:
                        binaries, systemd units, udev rules, sysusers/tmpfiles, default config, models
+  check-blender [GLB...]
+                       optional, not in CI: install Debian's blender (apt) and import each GLB (default
+                       out/demo/usb/*.glb) in it: one armature with the file's joints, one skinned mesh, every
+                       animation an action, the height within 2 cm, no NaN at five frames of each action
   body-asset [--check] rebuild assets/body/ from the anny==0.6.2 wheel (--check: compare with the committed asset)";
 
 fn main() -> ExitCode {
@@ -46,6 +51,7 @@ fn main() -> ExitCode {
         }),
         Some("install") => install(&root, &args[1..]),
         Some("kiosk") => kiosk(&root, &args[1..]),
+        Some("check-blender") => blender::run(&root, &args[1..]),
         Some("body-asset") => body_asset::run(&root, args.get(1).map(String::as_str) == Some("--check")),
         _ => {
             eprintln!("{USAGE}");

@@ -164,7 +164,7 @@ fn has_pip() -> bool {
 }
 
 /// The packages of `packages` that dpkg does not report as installed (all of them when dpkg-query cannot run).
-fn dpkg_missing<'a>(packages: &[&'a str]) -> Vec<&'a str> {
+pub(crate) fn dpkg_missing<'a>(packages: &[&'a str]) -> Vec<&'a str> {
     let output = Command::new("dpkg-query")
         .arg("-W")
         .arg("-f=${Package} ${Status}\n")
@@ -190,7 +190,7 @@ fn dpkg_missing<'a>(packages: &[&'a str]) -> Vec<&'a str> {
 }
 
 /// Whether this process runs as root, from the effective uid in /proc/self/status (falling back to `id -u`).
-fn is_root() -> bool {
+pub(crate) fn is_root() -> bool {
     if let Ok(status) = fs::read_to_string("/proc/self/status")
         && let Some(line) = status.lines().find(|l| l.starts_with("Uid:"))
     {
@@ -200,7 +200,7 @@ fn is_root() -> bool {
     Command::new("id").arg("-u").output().map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0").unwrap_or(false)
 }
 
-fn apt_get(args: &[&str]) -> Result<()> {
+pub(crate) fn apt_get(args: &[&str]) -> Result<()> {
     let mut command = Command::new("apt-get");
     command.args(args).env("DEBIAN_FRONTEND", "noninteractive");
     run_quiet(command, &format!("apt-get {}", args.join(" "))).map(drop)
