@@ -3,6 +3,7 @@
 //! the file, the line and the key.
 
 use super::machine::Timeouts;
+use lifelike_core::anim::STANDARD_CLIPS;
 use lifelike_core::export::Format;
 use lifelike_core::export::vrm::VrmLicence;
 use std::path::{Path, PathBuf};
@@ -100,6 +101,9 @@ format = "glb"
 # visit's number, six digits (it keeps the names apart, so it must be there); letters, digits, '-', '_' and '.'
 # otherwise.
 file_name = "lifelike-avatar-{session}"
+# The animations each file carries, in this order (any of "idle", "wave", "walk", "walk_forward": the walk with
+# root motion); [] for a rigged avatar without clips.
+clips = ["idle", "wave", "walk", "walk_forward"]
 # The VRM's licence (VRM 1.0: https://vrm.dev/licenses/1.0/), given by the booth on the guest's behalf; the guest
 # is the file's author. Who may perform as the avatar: "onlyAuthor", "onlySeparatelyLicensedPerson", "everyone".
 vrm_avatar_permission = "onlyAuthor"
@@ -217,6 +221,8 @@ pub struct Config {
     pub export_format: Format,
     /// `export.file_name`: the name on the stick without extension, `{session}` in it.
     pub file_name: String,
+    /// `export.clips`: the animations each file carries, in order (names from `anim::STANDARD_CLIPS`).
+    pub clips: Vec<String>,
     /// `export.vrm_*`: the VRM's licence.
     pub vrm_licence: VrmLicence,
 }
@@ -501,6 +507,22 @@ impl Config {
                  (not first)",
             ));
         }
+        let clips = match r.value("export", "clips").0 {
+            Value::Array(a) => {
+                let names: Vec<String> = a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect();
+                let known = |n: &String| STANDARD_CLIPS.contains(&n.as_str());
+                let unique = names.iter().enumerate().all(|(i, n)| !names[..i].contains(n));
+                if names.len() != a.len() || !names.iter().all(known) || !unique {
+                    return Err(r.err(
+                        "export",
+                        "clips",
+                        &format!("expected a list of distinct names from {}", STANDARD_CLIPS.join(", ")),
+                    ));
+                }
+                names
+            }
+            other => return Err(r.err("export", "clips", &format!("expected a list, found {}", other.type_str()))),
+        };
         let vrm_licence = VrmLicence {
             avatar_permission: r.string("export", "vrm_avatar_permission")?,
             commercial_usage: r.string("export", "vrm_commercial_usage")?,
@@ -535,6 +557,7 @@ impl Config {
             made_by: (!made_by.trim().is_empty()).then(|| made_by.trim().to_string()),
             export_format,
             file_name,
+            clips,
             vrm_licence,
         })
     }
@@ -597,6 +620,18 @@ mod tests {
         assert!(e.starts_with("k.toml: "), "{e}");
         let e = Config::parse("[cameras]\nx = 1\n", Path::new("k.toml")).unwrap_err();
         assert!(e.contains("k.toml:1: unknown section `[cameras]`"), "{e}");
+    }
+
+    #[test]
+    fn export_clips_default_to_every_standard_clip_and_unknown_or_repeated_names_name_key_and_line() {
+        assert_eq!(Config::default().clips, STANDARD_CLIPS.map(String::from));
+        let c = Config::parse("[export]\nclips = [\"wave\", \"idle\"]\n", Path::new("k.toml")).unwrap();
+        assert_eq!(c.clips, ["wave", "idle"]);
+        assert!(Config::parse("[export]\nclips = []\n", Path::new("k.toml")).unwrap().clips.is_empty());
+        for bad in ["[\"dance\"]", "[\"wave\", \"wave\"]", "[1]", "\"wave\""] {
+            let e = Config::parse(&format!("[export]\n\nclips = {bad}\n"), Path::new("k.toml")).unwrap_err();
+            assert!(e.starts_with("k.toml:3: `export.clips`"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -9,6 +9,7 @@ use super::config::{CameraFormat, CameraSource, Config};
 use crate::camera::depthai::{DepthAiSource, SidecarConfig};
 use crate::camera::v4l2::{PixelFormat, Preference, V4l2Source};
 use glam::{Affine3A, Vec3};
+use lifelike_core::avatar::Avatar;
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
 use lifelike_core::export::Format;
@@ -192,6 +193,15 @@ pub struct BoothPipeline {
     /// Which files to write (`export.format`); VRMs carry `licence`.
     pub format: Format,
     pub licence: VrmLicence,
+    /// The animations each file carries, in order (`export.clips`).
+    pub clips: Vec<String>,
+}
+
+/// The avatar with only the clips `names` lists, in that order.
+pub fn with_clips(avatar: &Avatar, names: &[String]) -> Avatar {
+    let mut chosen = avatar.clone();
+    chosen.clips = names.iter().filter_map(|n| avatar.clips.iter().find(|c| &c.name == n).cloned()).collect();
+    chosen
 }
 
 /// The booth and pipeline a configuration asks for.
@@ -210,6 +220,7 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
         rights: Rights { made_by: config.made_by.clone(), ..Rights::default() },
         format: config.export_format,
         licence: config.vrm_licence.clone(),
+        clips: config.clips.clone(),
     };
     Ok((booth, Box::new(pipeline)))
 }
@@ -273,7 +284,7 @@ impl Pipeline for BoothPipeline {
             Format::Both => "encode GLB and VRM",
         };
         progress(stage, 0.9);
-        let (avatar, name) = (&result.avatar, "lifelike-avatar");
+        let (avatar, name) = (&with_clips(&result.avatar, &self.clips), "lifelike-avatar");
         let encoded = match self.format {
             Format::Glb => avatar.to_glb_with(name, &self.rights).map(|g| (g, None)),
             Format::Vrm => avatar.to_vrm_with(name, &self.rights, &self.licence).map(|v| (v, None)),
@@ -283,5 +294,25 @@ impl Pipeline for BoothPipeline {
         };
         let (glb, vrm) = encoded.map_err(|e| format!("avatar export: {e}"))?;
         Ok(AvatarFile { glb, vrm, kind: result.kind })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lifelike_core::body::ShapeParams;
+    use lifelike_core::image::LinearImage;
+
+    #[test]
+    fn the_file_carries_the_configured_clips_in_their_order_and_nothing_else() {
+        let body = BodyModel::load_default().unwrap();
+        let avatar = Avatar::from_shape(&body, &ShapeParams::default(), |_| LinearImage::new(8, 8, Vec3::splat(0.5)));
+        let names = vec!["walk_forward".to_string(), "wave".to_string()];
+        let glb = with_clips(&avatar, &names).to_glb("clips").unwrap();
+        let (document, _, _) = gltf::import_slice(&glb).unwrap();
+        let written: Vec<String> = document.animations().map(|a| a.name().unwrap_or("").to_string()).collect();
+        assert_eq!(written, names);
+        let none = with_clips(&avatar, &[]).to_glb("no clips").unwrap();
+        assert_eq!(gltf::import_slice(&none).unwrap().0.animations().count(), 0);
     }
 }
