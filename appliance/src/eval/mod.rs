@@ -87,6 +87,10 @@ pub struct SubjectResult {
     pub methods: Vec<(String, Scores)>,
     /// Wall time of each reconstruction stage, milliseconds.
     pub stages_ms: Vec<(String, f64)>,
+    /// The intake's person mask against the true coverage: IoU, person pixels lost, backdrop pixels taken.
+    pub mask_iou: f32,
+    pub mask_missed_px: usize,
+    pub mask_extra_px: usize,
 }
 
 pub struct EvalRun {
@@ -114,6 +118,37 @@ fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
 
 fn save_png(path: &Path, image: &LinearImage) -> Result<(), String> {
     write(path, &image.encode_png().map_err(|e| e.to_string())?)
+}
+
+struct MaskScore {
+    iou: f32,
+    /// Pixels of the person the mask left out, and of the backdrop it took in.
+    missed: usize,
+    extra: usize,
+    /// White: person in both; red: person lost; blue: backdrop taken; black: backdrop in both.
+    map: LinearImage,
+}
+
+/// The intake's person mask against the simulator's true coverage: the silhouette every stage fits to.
+fn score_person_mask(mask: &lifelike_core::matte::PersonMask, truth: &[bool]) -> MaskScore {
+    use glam::Vec3;
+    let mut map = LinearImage::new(mask.width, mask.height, Vec3::ZERO);
+    let (mut missed, mut extra) = (0, 0);
+    for (i, (&m, &t)) in mask.inside.iter().zip(truth).enumerate() {
+        map.pixels[i] = match (m, t) {
+            (true, true) => Vec3::ONE,
+            (false, true) => {
+                missed += 1;
+                Vec3::new(1.0, 0.0, 0.0)
+            }
+            (true, false) => {
+                extra += 1;
+                Vec3::new(0.0, 0.2, 1.0)
+            }
+            (false, false) => Vec3::ZERO,
+        };
+    }
+    MaskScore { iou: mask.iou(truth), missed, extra, map }
 }
 
 pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
@@ -180,6 +215,12 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         stages_ms.push(("total".into(), total_ms));
         let prior = &run.prior;
         eprintln!("{name}: {} in {:.1} s", run.kind, total_ms / 1e3);
+        let mask_score = score_person_mask(&prior.mask, booth.ground_truth().mask);
+        eprintln!(
+            "  person mask: IoU {:.4} against the truth, {} px of the person lost, {} px of backdrop taken",
+            mask_score.iou, mask_score.missed, mask_score.extra
+        );
+        save_png(&dir.join("mask.png"), &mask_score.map)?;
         if let Some(g) = &run.clothed {
             let r = &g.report;
             eprintln!(
@@ -328,7 +369,15 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             save_png(&dir.join(format!("{file}_flip.png")), &LinearImage::hstack(&s.flip_maps))?;
             scored.push((method.to_string(), s.scores));
         }
-        results.push(SubjectResult { name, kind: spec.garment_kind().into(), methods: scored, stages_ms });
+        results.push(SubjectResult {
+            name,
+            kind: spec.garment_kind().into(),
+            methods: scored,
+            stages_ms,
+            mask_iou: mask_score.iou,
+            mask_missed_px: mask_score.missed,
+            mask_extra_px: mask_score.extra,
+        });
     }
     let peak = peak_rss_mb();
     let total_s = started.elapsed().as_secs_f64();
@@ -377,6 +426,7 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
         "total_s": total_s,
         "subjects": results.iter().map(|r| json!({
             "name": r.name,
+            "person_mask": json!({"iou": r.mask_iou, "missed_px": r.mask_missed_px, "extra_px": r.mask_extra_px}),
             "stages_ms": r.stages_ms.iter().map(|(s, ms)| json!({"stage": s, "ms": ms})).collect::<Vec<_>>(),
             "methods": r.methods.iter().map(|(m, s)| json!({"method": m, "scores": scores_json(s)})).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
