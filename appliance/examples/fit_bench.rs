@@ -42,9 +42,7 @@ fn main() {
     };
     let body = BodyModel::load_default().expect("body model");
     let models = PersonModels::load_default().expect("person models");
-    let fingers = ["Thumb", "Index", "Middle", "Ring", "Pinky"];
-    let keep: Vec<usize> =
-        (0..body.bones.len()).filter(|&b| !fingers.iter().any(|f| body.bones[b].name.contains(f))).collect();
+    let keep = lifelike_appliance::demo::scored_joints(&body);
     let named = |name: &str| body.bone_index(name).expect("a Mixamo-named bone");
     let turn = |j: &[Vec3]| {
         let across = j[named("LeftUpLeg")] - j[named("RightUpLeg")];

@@ -97,15 +97,22 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, String> {
 
     let truth = booth.ground_truth();
     let result = &report.result.as_ref().expect("a finished session keeps its result").prior;
-    let fingers = ["Thumb", "Index", "Middle", "Ring", "Pinky"];
     let subject = truth.subject.expect("a simulated guest has a true body");
-    let (true_joints, fitted_joints) = (subject.joints(), result.fit.joints());
-    let keep: Vec<usize> =
-        (0..body.bones.len()).filter(|&b| !fingers.iter().any(|f| body.bones[b].name.contains(f))).collect();
-    let joint_error_cm =
-        100.0 * keep.iter().map(|&b| true_joints[b].distance(fitted_joints[b])).sum::<f32>() / keep.len() as f32;
+    let joint_error_cm = joint_error_cm(&body, &subject.joints(), &result.fit.joints());
     let fitted = lifelike_core::body_prior::fitted_silhouette(&body, &result.fit, truth.camera);
     let score =
         DemoScore { joint_error_cm, mask_iou: result.mask.iou(truth.mask), fitted_body_iou: fitted.iou(truth.mask) };
     Ok(DemoReport { session: report, score, booth: describe })
+}
+
+/// The joints the fit is scored on: all but the fingers' (one photo hardly shows them).
+pub fn scored_joints(body: &BodyModel) -> Vec<usize> {
+    let fingers = ["Thumb", "Index", "Middle", "Ring", "Pinky"];
+    (0..body.bones.len()).filter(|&b| !fingers.iter().any(|f| body.bones[b].name.contains(f))).collect()
+}
+
+/// Mean distance between true and fitted joints over [`scored_joints`], centimetres.
+pub fn joint_error_cm(body: &BodyModel, truth: &[glam::Vec3], fitted: &[glam::Vec3]) -> f32 {
+    let joints = scored_joints(body);
+    100.0 * joints.iter().map(|&b| truth[b].distance(fitted[b])).sum::<f32>() / joints.len() as f32
 }

@@ -114,6 +114,15 @@ const SOLE_BAND_PX: f32 = 4.0;
 const FLOOR_SIGMA_M: f64 = 0.004;
 /// Beyond about this many pixels the foot-contact residual stops growing.
 const CONTACT_CAP_PX: f32 = 40.0;
+/// Left/right keypoint pairs across the torso (COCO: shoulders, hips) whose measured depth difference gives the
+/// guest's turn about the vertical, which a frontal photo alone hardly shows.
+const TORSO_PAIRS: [(usize, usize); 2] = [(5, 6), (11, 12)];
+/// How far in from each keypoint of a pair (towards the pair's midpoint) the depth is read: a shoulder's own
+/// pixel lies near the outline, where the sensor sees the body's side or the backdrop.
+const TORSO_INSET: f32 = 0.25;
+/// Noise of a measured left/right depth difference, metres (the sensor's few millimetres, clothes, the body's
+/// own asymmetry).
+const TORSO_DEPTH_SIGMA_M: f64 = 0.02;
 const ROOT: usize = 6;
 const PARAMS: usize = SHAPE + ROOT + 3 * POSED_BONES.len();
 /// Keypoints on the face and hips are placed differently by detectors and by the mesh regressor: trust them less.
@@ -164,6 +173,8 @@ struct Problem<'a> {
     upright_bones: [usize; 5],
     /// Per image column, the bottom edge of its lowest mask pixel (None: an empty column).
     column_bottom: Vec<Option<f32>>,
+    /// Per torso pair the sensor measured: the pair, and the measured depth of its left point less its right.
+    torso_depth: Vec<((usize, usize), f32)>,
     cache: std::cell::RefCell<Option<Shaped>>,
 }
 
@@ -290,6 +301,19 @@ impl Problem<'_> {
             }
         }
 
+        // The turn from depth: across the shoulders and the hips, the body's left-less-right depth as the sensor
+        // measured it. Used in both stages: keypoints and contact alone chose a 28-degree turn for a guest turned
+        // 12 (the far side 23 cm off), beyond the per-point depth term's gate that would have pulled it back.
+        if !self.torso_depth.is_empty() {
+            let keypoints = self.model.keypoints(&posed);
+            for &((left, right), measured) in &self.torso_depth {
+                let inset = |a: Vec3, b: Vec3| a + TORSO_INSET * (0.5 * (a + b) - a);
+                let z = |p: Vec3| cam.world_to_camera.transform_point3(p).z;
+                let fitted = z(inset(keypoints[left], keypoints[right])) - z(inset(keypoints[right], keypoints[left]));
+                r.push((fitted - measured) as f64 / TORSO_DEPTH_SIGMA_M);
+            }
+        }
+
         // Priors: the average guest, the booth's stance, feet on the floor.
         for k in 0..SHAPE {
             r.push((theta[k] - 0.5) / 0.35);
@@ -322,6 +346,43 @@ impl Problem<'_> {
         }
         r
     }
+}
+
+/// For each torso pair both of whose keypoints were detected: the sensor's depth at each point moved
+/// [`TORSO_INSET`] towards the other (median of the measured person pixels in a small window), left less right.
+fn torso_depth_differences(obs: &FitObservation, depth: &DepthImage) -> Vec<((usize, usize), f32)> {
+    let read = |p: Vec2| -> Option<f32> {
+        let radius = 3i64;
+        let mut values: Vec<f32> = Vec::new();
+        for dy in -radius..=radius {
+            for dx in -radius..=radius {
+                let (x, y) = (p.x as i64 + dx, p.y as i64 + dy);
+                if x < 0 || y < 0 || x >= depth.width as i64 || y >= depth.height as i64 {
+                    continue;
+                }
+                let (x, y) = (x as u32, y as u32);
+                let on_person =
+                    x < obs.mask.width && y < obs.mask.height && obs.mask.inside[(y * obs.mask.width + x) as usize];
+                if let Some(m) = depth.metres(x, y).filter(|_| on_person) {
+                    values.push(m);
+                }
+            }
+        }
+        (values.len() >= 5).then(|| {
+            values.sort_by(f32::total_cmp);
+            values[values.len() / 2]
+        })
+    };
+    TORSO_PAIRS
+        .iter()
+        .filter_map(|&(left, right)| {
+            let (a, b) = (obs.keypoints[left]?.pixel, obs.keypoints[right]?.pixel);
+            let inset = |p: Vec2, q: Vec2| p + TORSO_INSET * (0.5 * (p + q) - p);
+            let measured = read(inset(a, b))? - read(inset(b, a))?;
+            // More than half a metre across a torso is not the torso (an arm in front, a flying pixel).
+            (measured.abs() < 0.5).then_some(((left, right), measured))
+        })
+        .collect()
 }
 
 /// One foot's body vertices: those moved most by the foot bone (heel and arch) and by the toe bones.
@@ -402,6 +463,11 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
     let outside_distance = crate::matte::distance_to(&obs.mask.inside, obs.mask.width, obs.mask.height);
     let column_bottom: Vec<Option<f32>> =
         (0..w).map(|x| (0..h).rev().find(|&y| obs.mask.inside[y * w + x]).map(|y| y as f32 + 1.0)).collect();
+    // Measured once; used in both stages (stage 1 leaves out only the per-point depth term).
+    let torso_depth = match obs.depth {
+        Some(depth) if options.use_depth => torso_depth_differences(obs, depth),
+        _ => Vec::new(),
+    };
     let feet = ["Left", "Right"].map(|side| {
         let moved_by = |part: &str| {
             (0..model.body_vertex_count as u32)
@@ -431,6 +497,7 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         feet: feet.clone(),
         upright_bones,
         column_bottom: column_bottom.clone(),
+        torso_depth: torso_depth.clone(),
         cache: Default::default(),
     };
     let (theta, initial_cost, _, iterations1) = levenberg_marquardt(&stage1, theta, options.iterations);
@@ -447,6 +514,7 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         feet,
         upright_bones,
         column_bottom,
+        torso_depth,
         cache: Default::default(),
     };
     let (theta, _, final_cost, iterations2) = if options.use_silhouette || (options.use_depth && obs.depth.is_some()) {

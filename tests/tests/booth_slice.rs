@@ -68,19 +68,51 @@ fn photographed(
     seed: u64,
     texture_size: u32,
 ) -> (SimulatedBooth, lifelike_core::camera::Camera, lifelike_core::body_prior::BodyPrior) {
+    photographed_in(body, BoothConfig::new(seed, CameraModel::Webcam720p), texture_size)
+}
+
+/// A guest photographed in a booth of any configuration (with the depth frame where the camera has one).
+fn photographed_in(
+    body: &BodyModel,
+    config: BoothConfig,
+    texture_size: u32,
+) -> (SimulatedBooth, lifelike_core::camera::Camera, lifelike_core::body_prior::BodyPrior) {
     let models = lifelike_core::person::PersonModels::load_default().unwrap();
-    let mut booth = SimulatedBooth::new(body, BoothConfig::new(seed, CameraModel::Webcam720p));
+    let mut booth = SimulatedBooth::new(body, config);
     let (plate, frame) = (booth.clean_plate().unwrap(), booth.grab().unwrap());
     let camera = frame.intrinsics.camera(booth.camera().world_to_camera);
     let input = lifelike_core::body_prior::BodyPriorInput {
         photo: &frame.rgb,
         clean_plate: Some(&plate.rgb),
-        depth: None,
+        depth: frame.depth.as_ref(),
         camera,
         texture_size,
     };
     let prior = lifelike_core::body_prior::reconstruct(&models, body, &input).unwrap();
     (booth, camera, prior)
+}
+
+/// Dev guest 206 (long hair) on the OAK camera stands turned about 12 degrees; from keypoints and the feet's
+/// contact the fit turned them 28 degrees (the far side 23 cm off, joint error 11.7 cm), beyond the per-point
+/// depth term's gate. The depth difference across shoulders and hips fixes the turn: measured 0.1 degrees off,
+/// joint error 2.1 cm. Bars: 5 degrees (the fit's spread over other OAK guests is 0-4) and the 5 cm.
+#[test]
+fn an_oak_guest_standing_turned_is_fitted_with_the_turn_the_depth_shows() {
+    let body = BodyModel::load_default().unwrap();
+    let mut config = BoothConfig::new(206, CameraModel::OakD1080p);
+    config.wardrobe = Some(lifelike_sim::Wardrobe::Hair);
+    let (booth, _, prior) = photographed_in(&body, config, 64);
+    let (truth, fitted) = (booth.subject().unwrap().joints(), prior.fit.joints());
+    let named = |name: &str| body.bone_index(name).unwrap();
+    let turn = |j: &[Vec3]| {
+        let across = j[named("LeftUpLeg")] - j[named("RightUpLeg")];
+        (-across.z).atan2(across.x).to_degrees()
+    };
+    let (true_turn, fitted_turn) = (turn(&truth), turn(&fitted));
+    let error_cm = lifelike_appliance::demo::joint_error_cm(&body, &truth, &fitted);
+    println!("turn: true {true_turn:.1} deg, fitted {fitted_turn:.1} deg; joint error {error_cm:.2} cm");
+    assert!((fitted_turn - true_turn).abs() <= 5.0, "turn {fitted_turn:.1} deg, truly {true_turn:.1}");
+    assert!(error_cm <= 5.0, "joint error {error_cm:.2} cm");
 }
 
 /// The detector put the ankle, heel and toe keypoints of dev guest 203 (grey trousers on a grey floor) 30-40 px up
