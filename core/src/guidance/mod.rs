@@ -3,7 +3,11 @@
 //!
 //! No registry ships diffusion weights, so the booth profile runs with [`NoGuidance`]: L_SDS is off and the
 //! weight-free priors (body prior, silhouette, depth) carry the unseen side. A model bundle that a user brings
-//! plugs in here (a later issue); the stages do not change.
+//! plugs in here; the stages do not change.
+//!
+//! * [`prompt`]: the paper's prompt construction (parser garments + VQA answers -> P, P_norm, view and face words).
+
+pub mod prompt;
 
 use crate::camera::Camera;
 use crate::rng::SplitMix64;
@@ -20,16 +24,20 @@ pub struct SampledView {
 }
 
 impl SampledView {
-    /// TeCH's view-dependent prompt word.
+    /// TeCH's view-dependent prompt words ("front view", ...); the paper's cameras have elevation 0.
     pub fn view_word(&self) -> &'static str {
-        let a = self.azimuth_deg.rem_euclid(360.0);
-        if !(45.0..315.0).contains(&a) {
-            "front view"
-        } else if (135.0..225.0).contains(&a) {
-            "back view"
-        } else {
-            "side view"
-        }
+        self.direction().words()
+    }
+
+    /// The view class, with the released code's boundaries (see [`prompt::ViewDirection::of`]).
+    pub fn direction(&self) -> prompt::ViewDirection {
+        prompt::ViewDirection::of(self.azimuth_deg, 0.0)
+    }
+
+    /// The prompt the guidance conditions on for this view: P with the view words, "the face of" for a face
+    /// camera and "a detailed sculpture of" for a normal render.
+    pub fn prompt(&self, p: &str, render: prompt::Render) -> String {
+        prompt::view_prompt(p, self.direction(), self.face, render, "")
     }
 }
 
