@@ -5,6 +5,7 @@
 
 mod blender;
 mod body_asset;
+mod fixtures;
 mod install;
 mod setup;
 
@@ -34,7 +35,10 @@ commands:
                        optional, not in CI: install Debian's blender (apt) and import each GLB (default
                        out/demo/usb/*.glb) in it: one armature with the file's joints, one skinned mesh, every
                        animation an action, the height within 2 cm, no NaN at five frames of each action
-  body-asset [--check] rebuild assets/body/ from the anny==0.6.2 wheel (--check: compare with the committed asset)";
+  body-asset [--check] rebuild assets/body/ from the anny==0.6.2 wheel (--check: compare with the committed asset)
+  bundle-fixtures [--check]
+                       rebuild the guidance fixture bundles in models/fixtures/ with make_bundles.py (--check:
+                       compare with the committed files)";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -53,6 +57,8 @@ fn main() -> ExitCode {
         Some("kiosk") => kiosk(&root, &args[1..]),
         Some("check-blender") => blender::run(&root, &args[1..]),
         Some("body-asset") => body_asset::run(&root, args.get(1).map(String::as_str) == Some("--check")),
+        Some("bundle-fixtures") => setup::ensure_tools(&root)
+            .and_then(|tools| fixtures::run(&root, &tools, args.get(1).map(String::as_str) == Some("--check"))),
         _ => {
             eprintln!("{USAGE}");
             return ExitCode::from(2);
@@ -104,6 +110,14 @@ fn test(root: &Path, extra: &[String]) -> Result<()> {
     let (mut passed, mut failed) = cargo_test(root, &tools, &args)?;
     // The committed body asset must be what the converter makes from the published wheel.
     match body_asset::run(root, true) {
+        Ok(()) => passed += 1,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            failed += 1;
+        }
+    }
+    // The committed guidance fixture bundles must be what their script makes.
+    match fixtures::run(root, &tools, true) {
         Ok(()) => passed += 1,
         Err(e) => {
             eprintln!("xtask: {e}");

@@ -6,7 +6,9 @@
 //! * the web viewers the avatar is tested in, three.js (with puppeteer-core to drive Debian's Chromium, and
 //!   pixiv's three-vrm and three-vrm-animation) and Google's `<model-viewer>`, from npm into `target/tools/browser/`;
 //! * a Python virtual environment with the DepthAI SDK (`depthai==3.12.0`) for the OAK camera's sidecar, in
-//!   `target/tools/depthai-venv-3.12.0/`.
+//!   `target/tools/depthai-venv-3.12.0/`;
+//! * a Python virtual environment with `onnx==1.23.2` (numpy and protobuf pinned beside it) for the script that
+//!   builds the guidance fixture bundles, `models/fixtures/make_bundles.py`, in `target/tools/onnx-venv-1.23.2/`.
 //!
 //! A second run only looks at files and prints nothing. Everything under `target/tools/` is written so that an
 //! interrupted run never leaves something that a later run takes for installed: single files are written under a
@@ -22,6 +24,9 @@ type Result<T> = std::result::Result<T, String>;
 pub const ORT_VERSION: &str = "1.31.1";
 pub const VALIDATOR_VERSION: &str = "2.0.0-dev.3.10";
 pub const DEPTHAI_VERSION: &str = "3.12.0";
+pub const ONNX_VERSION: &str = "1.23.2";
+/// What the fixture script imports, pinned so that it writes the same bytes everywhere.
+const ONNX_PACKAGES: &[&str] = &["onnx==1.23.2", "numpy==2.4.6", "protobuf==7.37.0", "ml_dtypes==0.7.0"];
 /// three.js r187 and the puppeteer-core that drives Chromium (no browser download: it uses /usr/bin/chromium), and
 /// pixiv's VRM loader and VRM Animation loader for three.js, which use that three.
 const THREE_PACKAGES: &[(&str, &str)] = &[
@@ -59,6 +64,8 @@ pub struct Tools {
     pub depthai_python: PathBuf,
     /// `target/tools/browser`, with `three/` and `model-viewer/` npm folders.
     pub browser_dir: PathBuf,
+    /// The Python of the venv with `onnx`, for `models/fixtures/make_bundles.py`.
+    pub onnx_python: PathBuf,
 }
 
 impl Tools {
@@ -70,6 +77,7 @@ impl Tools {
             ("GLTF_VALIDATOR_MODULE".into(), self.validator_module.to_string_lossy().into_owned()),
             ("LIFELIKE_DEPTHAI_PYTHON".into(), self.depthai_python.to_string_lossy().into_owned()),
             ("LIFELIKE_BROWSER_TOOLS".into(), self.browser_dir.to_string_lossy().into_owned()),
+            ("LIFELIKE_ONNX_PYTHON".into(), self.onnx_python.to_string_lossy().into_owned()),
         ]
     }
 }
@@ -90,7 +98,8 @@ pub fn ensure_tools(root: &Path) -> Result<Tools> {
     let browser_dir = tools_dir.join("browser");
     ensure_npm(&browser_dir.join("three"), THREE_PACKAGES)?;
     ensure_npm(&browser_dir.join("model-viewer"), MODEL_VIEWER_PACKAGES)?;
-    Ok(Tools { ort_dylib, validator_module, tools_dir, depthai_python, browser_dir })
+    let onnx_python = ensure_onnx_venv(&tools_dir)?;
+    Ok(Tools { ort_dylib, validator_module, tools_dir, depthai_python, browser_dir, onnx_python })
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -391,6 +400,37 @@ fn ensure_depthai_venv(tools_dir: &Path) -> Result<PathBuf> {
         return Err(format!("the venv's depthai is {version}, expected {DEPTHAI_VERSION}; {RETRY}"));
     }
     write_atomic(&marker, format!("{spec}\n").as_bytes())?;
+    Ok(python)
+}
+
+/// A virtual environment with the pinned `onnx` (for the fixture bundles' script); trusted once its marker names
+/// exactly the pinned packages, so an interrupted pip run or a changed pin is redone.
+fn ensure_onnx_venv(tools_dir: &Path) -> Result<PathBuf> {
+    let venv = tools_dir.join(format!("onnx-venv-{ONNX_VERSION}"));
+    let python = venv.join("bin").join("python");
+    let marker = venv.join(".installed");
+    let wanted = ONNX_PACKAGES.join("\n") + "\n";
+    if python.is_file() && fs::read_to_string(&marker).is_ok_and(|m| m == wanted) {
+        return Ok(python);
+    }
+    eprintln!("xtask setup: creating {} with {}", venv.display(), ONNX_PACKAGES.join(" "));
+    let _ = fs::remove_file(&marker);
+    if !python.is_file() {
+        let mut command = Command::new("python3");
+        command.args(["-m", "venv"]).arg(&venv);
+        run_quiet(command, &format!("python3 -m venv {}", venv.display()))?;
+    }
+    let mut command = Command::new(&python);
+    command.args(["-m", "pip", "install", "--disable-pip-version-check", "--only-binary=:all:"]).args(ONNX_PACKAGES);
+    run_quiet(command, &format!("{} -m pip install {}", python.display(), ONNX_PACKAGES.join(" ")))?;
+    let mut command = Command::new(&python);
+    command.args(["-c", "import onnx; print(onnx.__version__)"]);
+    let output = run_quiet(command, "import onnx")?;
+    let version = String::from_utf8_lossy(&output.stdout).trim().to_string();
+    if version != ONNX_VERSION {
+        return Err(format!("the venv's onnx is {version}, expected {ONNX_VERSION}; {RETRY}"));
+    }
+    write_atomic(&marker, wanted.as_bytes())?;
     Ok(python)
 }
 
