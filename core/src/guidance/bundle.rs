@@ -36,6 +36,7 @@ use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
 use super::tokenize::ClipTokenizer;
+use super::wordpiece::WordPiece;
 use crate::error::{Error, Result};
 
 pub const MANIFEST_FILE: &str = "manifest.json";
@@ -803,14 +804,20 @@ pub struct VqaConfig {
     pub max_answer_tokens: usize,
 }
 
-/// A loaded BLIP-style VQA model (verified and loaded; asking questions is not wired yet, see NOTE-18).
+/// A loaded BLIP-style VQA model: greedy answers to questions about one image.
 pub struct VqaBundle {
     pub name: String,
     pub vision: Model,
     pub text_encoder: Model,
     pub text_decoder: Model,
-    pub vocab: Vec<String>,
+    pub tokenizer: WordPiece,
     pub config: VqaConfig,
+}
+
+/// The vision encoder's output for one image, computed once and asked many questions.
+pub struct ImageEmbeds {
+    values: Vec<f32>,
+    shape: Vec<usize>,
 }
 
 impl VqaBundle {
@@ -827,6 +834,11 @@ impl VqaBundle {
                 ));
             }
         }
+        if config.max_answer_tokens == 0 {
+            return Err(Error::asset(v.dir.join(MANIFEST_FILE), "vqa config: max_answer_tokens must be at least 1"));
+        }
+        let tokenizer = WordPiece::new(vocab)
+            .ok_or_else(|| Error::asset(v.file("vocab.txt"), "the vocabulary lacks [UNK], [CLS] or [SEP]"))?;
         let mut graphs = load_graphs(&v)?;
         let mut take = |p: &str| graphs.remove(p).expect("loaded");
         Ok(VqaBundle {
@@ -834,10 +846,99 @@ impl VqaBundle {
             vision: take("vision_model.onnx"),
             text_encoder: take("text_encoder.onnx"),
             text_decoder: take("text_decoder.onnx"),
-            vocab,
+            tokenizer,
             config,
         })
     }
+
+    /// The vision encoder on an sRGB image (`rgb`: row-major, 3 values in [0,1] per pixel), resized bilinearly to
+    /// the config's size (BLIP's processor resizes bicubically) and normalised with its mean and std.
+    pub fn embed_image(&self, rgb: &[f32], width: usize, height: usize) -> Result<ImageEmbeds> {
+        let [h, w] = self.config.input_size.map(|v| v as usize);
+        let resized = super::resize::resize_bilinear(rgb, width, height, w, h, 3);
+        let mut chw = vec![0.0f32; 3 * h * w];
+        for p in 0..h * w {
+            for c in 0..3 {
+                chw[c * h * w + p] = (resized[3 * p + c] - self.config.mean[c]) / self.config.std[c];
+            }
+        }
+        let (shape, values) = self
+            .vision
+            .run(&[("pixel_values", Feed::F32(&chw, vec![1, 3, h as i64, w as i64]))], &["image_embeds"])?
+            .remove(0);
+        if shape.len() != 3 || shape[0] != 1 {
+            return Err(Error::Runtime(format!("{}: image_embeds of shape {shape:?}", self.vision.path.display())));
+        }
+        Ok(ImageEmbeds { values, shape })
+    }
+
+    /// BLIP's answer: the question ([CLS] q [SEP]) encoded over the image, then the decoder run greedily from
+    /// `bos_token_id` until `eos_token_id` or `max_answer_tokens` (no key-value cache: answers are 1-3 words).
+    pub fn ask(&self, image: &ImageEmbeds, question: &str) -> Result<String> {
+        let ids = self.tokenizer.encode_question(question);
+        let s = ids.len();
+        let ones = vec![1i64; s.max(self.config.max_answer_tokens + 1)];
+        let (n, d) = (image.shape[1] as i64, image.shape[2] as i64);
+        let (qs, q) = self
+            .text_encoder
+            .run(
+                &[
+                    ("input_ids", Feed::I64(&ids, vec![1, s as i64])),
+                    ("attention_mask", Feed::I64(&ones[..s], vec![1, s as i64])),
+                    ("encoder_hidden_states", Feed::F32(&image.values, vec![1, n, d])),
+                ],
+                &["last_hidden_state"],
+            )?
+            .remove(0);
+        if qs.len() != 3 || qs[1] != s {
+            return Err(Error::Runtime(format!(
+                "{}: question states of shape {qs:?}",
+                self.text_encoder.path.display()
+            )));
+        }
+        let mut answer = vec![self.config.bos_token_id];
+        for _ in 0..self.config.max_answer_tokens {
+            let t = answer.len();
+            let (ls, logits) = self
+                .text_decoder
+                .run(
+                    &[
+                        ("input_ids", Feed::I64(&answer, vec![1, t as i64])),
+                        ("attention_mask", Feed::I64(&ones[..t], vec![1, t as i64])),
+                        ("encoder_hidden_states", Feed::F32(&q, vec![1, s as i64, qs[2] as i64])),
+                        ("encoder_attention_mask", Feed::I64(&ones[..s], vec![1, s as i64])),
+                    ],
+                    &["logits"],
+                )?
+                .remove(0);
+            if ls.len() != 3 || ls[1] != t || ls[2] == 0 {
+                return Err(Error::Runtime(format!("{}: logits of shape {ls:?}", self.text_decoder.path.display())));
+            }
+            let last = &logits[(t - 1) * ls[2]..t * ls[2]];
+            let next = (0..last.len()).fold(0, |best, i| if last[i] > last[best] { i } else { best }) as i64;
+            if next == self.config.eos_token_id {
+                break;
+            }
+            answer.push(next);
+        }
+        Ok(self.tokenizer.decode(&answer[1..]))
+    }
+}
+
+/// TeCH's text guidance end to end (section 3.1): the parser's garments inside the person mask, the questions
+/// put to the VQA model about the image, and P with the subject `token`.
+pub fn describe_image(
+    parser: &ParserBundle,
+    vqa: &VqaBundle,
+    rgb: &[f32],
+    width: usize,
+    height: usize,
+    person: Option<&[bool]>,
+    token: &str,
+) -> Result<super::prompt::Description> {
+    let garments = parser.garments(rgb, width, height, person)?;
+    let image = vqa.embed_image(rgb, width, height)?;
+    super::prompt::describe(&garments, token, &mut |q: &str| vqa.ask(&image, q))
 }
 
 #[cfg(test)]
@@ -897,7 +998,7 @@ mod tests {
         let p = ParserBundle::load(&fixtures().join("parser")).unwrap();
         assert_eq!(p.config.labels.len(), 18);
         let q = VqaBundle::load(&fixtures().join("vqa")).unwrap();
-        assert_eq!(q.vocab.len(), 30524);
+        assert_eq!((q.tokenizer.cls, q.tokenizer.sep), (101, 102));
     }
 
     #[test]
@@ -1055,6 +1156,24 @@ mod tests {
         assert!(e.contains("this is a diffusion bundle, a parser bundle is needed"), "{e}");
         let e = err_of(DiffusionBundle::load(&fixtures().join("no-such-bundle")));
         assert!(e.contains("missing bundle manifest"), "{e}");
+    }
+
+    #[test]
+    fn the_vqa_model_is_asked_greedily_and_its_answers_build_the_prompt() {
+        // The fixture's decoder answers "yes" after [DEC] and stops after it: every answer is "yes".
+        let vqa = VqaBundle::load(&fixtures().join("vqa")).unwrap();
+        let image = vqa.embed_image(&[0.5; 8 * 8 * 3], 8, 8).unwrap();
+        assert_eq!(vqa.ask(&image, "Is this person wearing hat?").unwrap(), "yes");
+        let parser = ParserBundle::load(&fixtures().join("parser")).unwrap();
+        let colours: HashMap<String, [f32; 3]> =
+            serde_json::from_str(&std::fs::read_to_string(fixtures().join("parser/reference_colours.json")).unwrap())
+                .unwrap();
+        let img: Vec<f32> = (0..64 * 64).flat_map(|i| colours[if i < 64 * 32 { "hat" } else { "skirt" }]).collect();
+        let d = describe_image(&parser, &vqa, &img, 64, 64, None, "sks").unwrap();
+        assert_eq!(d.garments, [Garment::Hat, Garment::Skirt]);
+        // "yes" for the gender is no class noun; the hat is confirmed ("yes"), the skirt needs no confirmation.
+        assert_eq!(d.prompt, "a sks person, yes hair, yes, sks yes hat, sks yes skirt, yes beard, yes");
+        assert_eq!(d.asked.len(), 14);
     }
 
     #[test]

@@ -8,12 +8,13 @@
 //! * [`prompt`]: the paper's prompt construction (parser garments + VQA answers -> P, P_norm, view and face words).
 //! * [`bundle`]: model bundles a user brings (parser, VQA, diffusion in Optimum's layout), verified against
 //!   their manifest before anything is loaded; [`tokenize`]: CLIP's BPE for the diffusion text encoder;
-//!   [`resize`]: bilinear resize and its adjoint.
+//!   [`wordpiece`]: BERT's WordPiece for the VQA model's questions; [`resize`]: bilinear resize and its adjoint.
 
 pub mod bundle;
 pub mod prompt;
 pub mod resize;
 pub mod tokenize;
+pub mod wordpiece;
 
 use crate::camera::Camera;
 use crate::rng::SplitMix64;
