@@ -9,10 +9,12 @@
 //! * [`bundle`]: model bundles a user brings (parser, VQA, diffusion in Optimum's layout), verified against
 //!   their manifest before anything is loaded; [`tokenize`]: CLIP's BPE for the diffusion text encoder;
 //!   [`wordpiece`]: BERT's WordPiece for the VQA model's questions; [`resize`]: bilinear resize and its adjoint.
+//! * [`sds`]: score distillation over a diffusion bundle, the [`Guidance`] of the paper profile.
 
 pub mod bundle;
 pub mod prompt;
 pub mod resize;
+pub mod sds;
 pub mod tokenize;
 pub mod wordpiece;
 
