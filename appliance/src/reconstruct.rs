@@ -15,9 +15,12 @@ use lifelike_core::export::Format;
 use lifelike_core::export::glb::Rights;
 use lifelike_core::export::vrm::VrmLicence;
 use lifelike_core::geometry::GeometryProfile;
+use lifelike_core::guidance::bundle::{DiffusionBundle, ParserBundle, VqaBundle, describe_image};
+use lifelike_core::guidance::prompt::SUBJECT_TOKEN;
+use lifelike_core::guidance::sds::{Sds, SdsConfig};
 use lifelike_core::person::PersonModels;
 use lifelike_core::person::pose::{self, PersonDetection, PoseLandmarks, Roi};
-use lifelike_core::pipeline::{StageOptions, reconstruct};
+use lifelike_core::pipeline::{StageOptions, reconstruct, reconstruct_guided};
 use std::ffi::{OsStr, OsString};
 use std::io::Cursor;
 use std::ops::RangeInclusive;
@@ -66,6 +69,18 @@ pub struct ReconstructOptions {
     pub intake: IntakeConfig,
     /// GLB, VRM 1.0 or both (the VRM beside `--out`, with the other extension).
     pub format: Format,
+    /// Model bundles for TeCH's text guidance and score distillation (none by default).
+    pub guidance: GuidanceBundles,
+}
+
+/// Bundle folders (see `lifelike_core::guidance::bundle`): a diffusion model switches L_SDS on in the stages whose
+/// profile weights it; a parser and a VQA model together describe the guest for its prompt (without them the
+/// prompt is "a sks person").
+#[derive(Clone, Debug, Default)]
+pub struct GuidanceBundles {
+    pub diffusion: Option<PathBuf>,
+    pub parser: Option<PathBuf>,
+    pub vqa: Option<PathBuf>,
 }
 
 /// The files `--out` and `--format` ask for: `out` itself and, for both formats, `out` with the other extension.
@@ -287,8 +302,25 @@ pub fn run(photo: &Path, out: &Path, texture_size: u32, geometry: Option<&Geomet
             geometry: geometry.cloned(),
             intake: IntakeConfig::default(),
             format: Format::Glb,
+            guidance: GuidanceBundles::default(),
         },
     )
+}
+
+/// The bundles of `bundles`, loaded and verified (all or none), before any photo work.
+fn load_bundles(
+    bundles: &GuidanceBundles,
+) -> Result<Option<(DiffusionBundle, Option<(ParserBundle, VqaBundle)>)>, String> {
+    let Some(dir) = &bundles.diffusion else { return Ok(None) };
+    let diffusion = DiffusionBundle::load(dir).map_err(|e| format!("--diffusion: {e}"))?;
+    let describe = match (&bundles.parser, &bundles.vqa) {
+        (Some(p), Some(v)) => Some((
+            ParserBundle::load(p).map_err(|e| format!("--parser: {e}"))?,
+            VqaBundle::load(v).map_err(|e| format!("--vqa: {e}"))?,
+        )),
+        _ => None,
+    };
+    Ok(Some((diffusion, describe)))
 }
 
 pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Result<String, String> {
@@ -298,6 +330,7 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
     for (file, _) in &outputs {
         check_output(photo, file)?;
     }
+    let bundles = load_bundles(&options.guidance)?;
     let decoded = decode_photo_with(photo, &options.intake)?;
     let image = &decoded.image;
     let body = BodyModel::load_default().map_err(|e| format!("cannot load the body model: {e}"))?;
@@ -334,9 +367,29 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
         camera,
         texture_size: options.texture_size,
     };
-    let result =
-        reconstruct(&models, &body, &input, &StageOptions { geometry: options.geometry.clone(), ..Default::default() })
-            .map_err(|e| format!("{}: {e}", photo.display()))?;
+    // TeCH's prompt for the chosen person (section 3.1), then SDS with it in both stages.
+    let mut sds = match bundles {
+        None => None,
+        Some((diffusion, describe)) => {
+            let prompt = match &describe {
+                Some((parser, vqa)) => {
+                    let rgb: Vec<f32> = input_image.as_raw().iter().map(|&b| b as f32 / 255.0).collect();
+                    let (w, h) = (input_image.width() as usize, input_image.height() as usize);
+                    describe_image(parser, vqa, &rgb, w, h, None, SUBJECT_TOKEN)
+                        .map_err(|e| format!("{}: describing the person: {e}", photo.display()))?
+                        .prompt
+                }
+                None => format!("a {SUBJECT_TOKEN} person"),
+            };
+            Some(Sds::new(diffusion, SdsConfig::paper(prompt)))
+        }
+    };
+    let stages = StageOptions { geometry: options.geometry.clone(), ..Default::default() };
+    let result = match sds.as_mut() {
+        Some(sds) => reconstruct_guided(&models, &body, &input, &stages, sds),
+        None => reconstruct(&models, &body, &input, &stages),
+    }
+    .map_err(|e| format!("{}: {e}", photo.display()))?;
     if person.crop.is_some() {
         // The crop's own detection must be the person chosen, not a neighbour reaching into it.
         let found = hip_centre(&result.prior.landmarks) + offset;
@@ -381,6 +434,16 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
     if let Some(Crop { rect: [_, _, cw, ch], .. }) = person.crop {
         notes.push(format!("reconstructed from a {cw}x{ch} crop around the person"));
     }
+    if let Some(sds) = &sds {
+        let steps = sds.step_times.len();
+        let mean_ms = sds.step_times.iter().map(|d| d.as_secs_f64()).sum::<f64>() * 1e3 / steps.max(1) as f64;
+        notes.push(format!(
+            "guidance {} with \"{}\": {steps} SDS steps, {mean_ms:.1} ms each{}",
+            lifelike_core::guidance::Guidance::name(sds),
+            sds.config.prompt,
+            sds.last_error.as_ref().map(|e| format!(" (a step failed: {e})")).unwrap_or_default()
+        ));
+    }
     match person.others {
         0 => {}
         1 => notes.push("1 other person was seen in the photo and left out".into()),
@@ -405,6 +468,13 @@ pub fn check_options(options: &ReconstructOptions) -> Result<(), String> {
             TEXTURE_SIZE_RANGE.start(),
             TEXTURE_SIZE_RANGE.end()
         ));
+    }
+    let g = &options.guidance;
+    if g.parser.is_some() != g.vqa.is_some() {
+        return Err("--parser and --vqa describe the person together: give both or neither".into());
+    }
+    if g.parser.is_some() && g.diffusion.is_none() {
+        return Err("--parser and --vqa make the prompt for --diffusion: give a diffusion bundle too".into());
     }
     let (lo, hi) = options.intake.height_range_m;
     if !(HEIGHT_LIMIT_RANGE_M.contains(&lo) && HEIGHT_LIMIT_RANGE_M.contains(&hi) && lo < hi) {
@@ -626,6 +696,9 @@ pub fn help() -> String {
   --geometry booth|paper|ci|off   the geometry stage's profile (default booth; off: the fitted body)
   --format glb|vrm|both           glTF binary (default), VRM 1.0, or both (the VRM beside --out, as .vrm)
   --min-height M, --max-height M  fitted heights accepted, metres, each within {}-{} (default {}-{})
+  --diffusion DIR                 a diffusion model bundle: TeCH's score distillation in the stages that weight it
+                                  (--geometry paper; the texture stage)
+  --parser DIR --vqa DIR          a human parser and a VQA bundle: TeCH's prompt for the person (default \"a sks person\")
 
 The photo: the whole person standing upright, head to feet, in it; at most {} MP (it is scaled to a long side
 of {} px); EXIF orientation is applied. With several people in it, the most central complete one is used.",
@@ -655,6 +728,7 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
         geometry: GeometryProfile::named("booth"),
         intake: IntakeConfig::default(),
         format: Format::Glb,
+        guidance: GuidanceBundles::default(),
     };
     let mut it = args.iter();
     while let Some(arg) = it.next() {
@@ -695,6 +769,15 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
                             .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off"))?,
                     ),
                 }
+            }
+            Some(flag @ ("--diffusion" | "--parser" | "--vqa")) => {
+                let dir = PathBuf::from(it.next().ok_or_else(|| format!("{flag} needs a bundle folder"))?);
+                let g = &mut options.guidance;
+                *match flag {
+                    "--diffusion" => &mut g.diffusion,
+                    "--parser" => &mut g.parser,
+                    _ => &mut g.vqa,
+                } = Some(dir);
             }
             Some(flag) if flag.starts_with("--") => {
                 return Err(format!("unknown option {flag} (see lifelike reconstruct --help)"));

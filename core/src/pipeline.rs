@@ -6,8 +6,8 @@ use crate::avatar::Avatar;
 use crate::body::BodyModel;
 use crate::body_prior::{BodyPrior, BodyPriorInput, reconstruct as reconstruct_body_prior};
 use crate::error::Result;
-use crate::geometry::{ClothedGeometry, GeometryInput, GeometryProfile, Signals, extract, reconstruct_geometry};
-use crate::guidance::NoGuidance;
+use crate::geometry::{ClothedGeometry, GeometryInput, GeometryProfile, Signals, extract, reconstruct_geometry_guided};
+use crate::guidance::{Guidance, NoGuidance};
 use crate::image::LinearImage;
 use crate::person::PersonModels;
 use crate::texture::stage::{Lighting, SurfaceRig, TextureReport};
@@ -72,6 +72,18 @@ pub fn reconstruct(
     input: &BodyPriorInput,
     options: &StageOptions,
 ) -> Result<Reconstruction> {
+    reconstruct_guided(models, body, input, options, &mut NoGuidance)
+}
+
+/// [`reconstruct`] with a guidance for L_SDS in both stages (TeCH's SDS from a diffusion bundle in the paper
+/// profile; each stage uses it where its profile's λ_SDS is above zero).
+pub fn reconstruct_guided(
+    models: &PersonModels,
+    body: &BodyModel,
+    input: &BodyPriorInput,
+    options: &StageOptions,
+    guidance: &mut dyn Guidance,
+) -> Result<Reconstruction> {
     let prior = reconstruct_body_prior(models, body, input)?;
     let mut timings = prior.timings.clone();
     let Some(profile) = &options.geometry else {
@@ -97,7 +109,7 @@ pub fn reconstruct(
         normal_cue: None,
         signals: options.signals,
     };
-    let outcome = reconstruct_geometry(&geometry_input, profile).and_then(|g| {
+    let outcome = reconstruct_geometry_guided(&geometry_input, profile, &mut *guidance).and_then(|g| {
         timings.push(("geometry stage", t.elapsed()));
         let t = Instant::now();
         let avatar = extract::clothed_avatar(
@@ -114,7 +126,8 @@ pub fn reconstruct(
     let outcome = outcome.and_then(|(g, mut rigged)| {
         let Some(texture) = &options.texture else { return Ok((g, rigged, None)) };
         let t = Instant::now();
-        let report = texture_clothed(body, input, &prior.mask, &g, &mut rigged, texture, options.lighting)?;
+        let report =
+            texture_clothed_guided(body, input, &prior.mask, &g, &mut rigged, texture, options.lighting, guidance)?;
         timings.push(("texture stage", t.elapsed()));
         Ok((g, rigged, Some(report)))
     });
@@ -147,6 +160,21 @@ pub fn texture_clothed(
     profile: &TextureProfile,
     lighting: Lighting,
 ) -> Result<TextureReport> {
+    texture_clothed_guided(body, input, mask, clothed, rigged, profile, lighting, &mut NoGuidance)
+}
+
+/// [`texture_clothed`] with a guidance for L_SDS on the texture stage's sampled views.
+#[allow(clippy::too_many_arguments)]
+pub fn texture_clothed_guided(
+    body: &BodyModel,
+    input: &BodyPriorInput,
+    mask: &crate::matte::PersonMask,
+    clothed: &ClothedGeometry,
+    rigged: &mut extract::ClothedAvatar,
+    profile: &TextureProfile,
+    lighting: Lighting,
+    guidance: &mut dyn Guidance,
+) -> Result<TextureReport> {
     let rig = SurfaceRig::of(&rigged.avatar.mesh, &rigged.surface_vertex, clothed.positions.len())?;
     let part = rig.dominant_part();
     let photo = LinearImage::from_srgb8(input.photo);
@@ -162,7 +190,7 @@ pub fn texture_clothed(
         lighting,
         size: input.texture_size,
     };
-    let textured = reconstruct_texture(&texture_input, profile, &mut NoGuidance, 0x7E_C4)?;
+    let textured = reconstruct_texture(&texture_input, profile, guidance, 0x7E_C4)?;
     let (mesh, surface_vertex) = rig.mesh_with_atlas(&clothed.triangles, &textured.atlas);
     rigged.avatar.mesh = mesh;
     rigged.avatar.albedo = textured.albedo;

@@ -66,6 +66,7 @@ fn options() -> ReconstructOptions {
         geometry: None,
         intake: IntakeConfig::default(),
         format: lifelike_core::export::Format::Glb,
+        guidance: Default::default(),
     }
 }
 
@@ -462,4 +463,69 @@ fn format_both_writes_a_glb_and_a_vrm_beside_it_that_validate() {
         parse_args(&os(&["p.jpg", "--out", "a.glb", "--format", "fbx"])).unwrap_err(),
         "--format fbx: expected glb, vrm or both"
     );
+}
+
+fn fixture_bundle(kind: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/fixtures").join(kind)
+}
+
+#[test]
+fn with_the_fixture_bundles_sds_runs_in_both_stages_and_the_report_says_so() {
+    let photo = save(&guest().photo, "guided.png");
+    let out = scratch("guided.glb");
+    // The ci geometry profile with the paper's λ_SDS, so that L_SDS is on in both stages.
+    let geometry =
+        lifelike_core::geometry::GeometryProfile { lambda_sds: 1.0, ..lifelike_core::geometry::GeometryProfile::ci() };
+    let guided = ReconstructOptions {
+        geometry: Some(geometry),
+        guidance: lifelike_appliance::reconstruct::GuidanceBundles {
+            diffusion: Some(fixture_bundle("diffusion")),
+            parser: Some(fixture_bundle("parser")),
+            vqa: Some(fixture_bundle("vqa")),
+        },
+        ..options()
+    };
+    let summary = run_with(&photo, &out, &guided).unwrap();
+    println!("{summary}");
+    assert!(out.is_file());
+    assert!(summary.contains("guidance sds:fixture-analytic-denoiser with \"a sks person"), "{summary}");
+    let steps: usize = summary.split(" SDS steps").next().unwrap().rsplit(' ').next().unwrap().parse().unwrap();
+    let ci = lifelike_core::geometry::GeometryProfile::ci();
+    assert!(steps > ci.t_coarse + ci.t_fine, "geometry steps and texture views: {steps}");
+    assert!(!summary.contains("a step failed"), "{summary}");
+}
+
+#[test]
+fn a_broken_bundle_is_refused_before_any_work_and_named() {
+    let photo = save(&guest().photo, "broken-bundle.png");
+    let out = scratch("broken-bundle.glb");
+    let wrong_kind = ReconstructOptions {
+        guidance: lifelike_appliance::reconstruct::GuidanceBundles {
+            diffusion: Some(fixture_bundle("parser")),
+            ..Default::default()
+        },
+        ..options()
+    };
+    let err = run_with(&photo, &out, &wrong_kind).unwrap_err();
+    assert!(err.starts_with("--diffusion: ") && err.contains("a diffusion bundle is needed here"), "{err}");
+    assert!(!out.exists());
+    let lone = ReconstructOptions {
+        guidance: lifelike_appliance::reconstruct::GuidanceBundles {
+            diffusion: Some(fixture_bundle("diffusion")),
+            parser: Some(fixture_bundle("parser")),
+            vqa: None,
+        },
+        ..options()
+    };
+    assert!(run_with(&photo, &out, &lone).unwrap_err().contains("give both or neither"));
+    match parse_args(&os(&["p.jpg", "--out", "a.glb", "--diffusion", "d", "--parser", "p", "--vqa", "v"])).unwrap() {
+        Invocation::Run { options, .. } => {
+            let g = &options.guidance;
+            assert_eq!(
+                (g.diffusion.as_deref(), g.parser.as_deref(), g.vqa.as_deref()),
+                (Some(Path::new("d")), Some(Path::new("p")), Some(Path::new("v")))
+            );
+        }
+        other => panic!("{other:?}"),
+    }
 }
