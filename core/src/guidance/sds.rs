@@ -417,6 +417,21 @@ mod tests {
     }
 
     #[test]
+    fn the_cost_outside_the_unet_at_sd_resolution_is_printed() {
+        // The fixture's graphs are nearly free, so this is the rest of a step at SD 1.5's 512 x 512 (latent 64 x 64):
+        // sRGB, resize and its adjoint, layouts, the batch copies and ONNX Runtime's own overhead. A figure, no assert.
+        let mut sds = load();
+        sds.bundle.resolution = 512;
+        let view = front_view(256);
+        let img = vec![0.3f32; 256 * 256 * 3];
+        for step in 0..5 {
+            assert!(sds.sds_gradient(&img, &view, false, step).is_some(), "{:?}", sds.last_error);
+        }
+        let mean = sds.step_times.iter().sum::<Duration>() / sds.step_times.len() as u32;
+        println!("SDS step at 512 x 512 from a 256 x 256 render, fixture graphs: {mean:?}");
+    }
+
+    #[test]
     fn the_view_prompt_reaches_the_text_encoder() {
         let mut sds = load();
         let view = SampledView { face: true, ..front_view(32) };
