@@ -204,6 +204,25 @@ mod tests {
         .unwrap()
     }
 
+    /// Against CLIP's real vocabulary (not shipped: `LIFELIKE_CLIP_TOKENIZER` names a folder with vocab.json and
+    /// merges.txt made from open_clip's `bpe_simple_vocab_16e6.txt.gz`, the layout Hugging Face writes). The ids
+    /// are CLIP's: "a photo of a cat" is 49406 320 1125 539 320 2368 49407.
+    #[test]
+    #[ignore = "needs CLIP's vocabulary in LIFELIKE_CLIP_TOKENIZER"]
+    fn clips_own_vocabulary_gives_clips_ids() {
+        let dir = std::path::PathBuf::from(std::env::var_os("LIFELIKE_CLIP_TOKENIZER").expect("the folder"));
+        let t = ClipTokenizer::from_files(&dir.join("vocab.json"), &dir.join("merges.txt"), None).unwrap();
+        let ids = t.encode_padded("a photo of a cat");
+        assert_eq!(&ids[..7], [49406, 320, 1125, 539, 320, 2368, 49407]);
+        assert_eq!((t.pad, ids.len()), (49407, 77));
+        for text in [
+            "a sks woman, brown long hair, sks white t-shirt, front view",
+            "a detailed sculpture of the face of a sks man",
+        ] {
+            println!("{text:?}: {:?}", t.encode(text));
+        }
+    }
+
     #[test]
     fn pieces_follow_clips_pattern() {
         let cases: [(&str, &[&str]); 4] = [
