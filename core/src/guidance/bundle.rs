@@ -130,7 +130,8 @@ struct Expect {
     dims: &'static [Option<i64>],
 }
 
-const F32: &[&str] = &["float32"];
+/// Float tensors may be float16 (an fp16 export); they are fed and read as f32 and converted at the boundary.
+const F32: &[&str] = &["float32", "float16"];
 const IDS: &[&str] = &["int32", "int64"];
 const I64: &[&str] = &["int64"];
 
@@ -190,7 +191,7 @@ const DIFFUSION: &[Graph] = &[
         path: "unet/model.onnx",
         inputs: &[
             e("sample", F32, &[None, Some(4), None, None]),
-            e("timestep", &["int64", "float32"], &[]),
+            e("timestep", &["int64", "float32", "float16"], &[]),
             e("encoder_hidden_states", F32, ANY3),
         ],
         outputs: &[e("out_sample", F32, &[None, Some(4), None, None])],
@@ -440,6 +441,10 @@ impl Model {
                 .ok_or_else(|| Error::Invalid(format!("{}: the graph has no input {name:?}", self.path.display())))?;
             let value: SessionInputValue<'_> = match (feed, dtype) {
                 (Feed::F32(v, s), "float32") => TensorRef::from_array_view((s.clone(), *v)).map_err(fail)?.into(),
+                (Feed::F32(v, s), "float16") => {
+                    let h: Vec<half::f16> = v.iter().map(|&x| half::f16::from_f32(x)).collect();
+                    ort::value::Tensor::from_array((s.clone(), h)).map_err(fail)?.into()
+                }
                 (Feed::I64(v, s), "int64") => TensorRef::from_array_view((s.clone(), *v)).map_err(fail)?.into(),
                 (Feed::I32(v, s), "int32") => TensorRef::from_array_view((s.clone(), *v)).map_err(fail)?.into(),
                 _ => {
@@ -458,8 +463,15 @@ impl Model {
                 let v = outputs.get(*name).ok_or_else(|| {
                     Error::Runtime(format!("{}: the run returned no output {name:?}", self.path.display()))
                 })?;
-                let (shape, data) = v.try_extract_tensor::<f32>().map_err(fail)?;
-                Ok((shape.iter().map(|&d| d as usize).collect(), data.to_vec()))
+                let half = self.outputs.iter().any(|t| t.name == *name && t.dtype == "float16");
+                let (shape, data) = if half {
+                    let (shape, data) = v.try_extract_tensor::<half::f16>().map_err(fail)?;
+                    (shape.clone(), data.iter().map(|x| x.to_f32()).collect())
+                } else {
+                    let (shape, data) = v.try_extract_tensor::<f32>().map_err(fail)?;
+                    (shape.clone(), data.to_vec())
+                };
+                Ok((shape.iter().map(|&d| d as usize).collect(), data))
             })
             .collect()
     }

@@ -201,7 +201,7 @@ impl Sds {
         };
         let t_shape: Vec<i64> = if ts.shape.is_empty() { vec![] } else { vec![count as i64] };
         let (t_i, t_f) = (vec![t as i64; count.max(1)], vec![t as f32; count.max(1)]);
-        let t_feed = if ts.dtype == "float32" { Feed::F32(&t_f, t_shape) } else { Feed::I64(&t_i, t_shape) };
+        let t_feed = if ts.dtype == "int64" { Feed::I64(&t_i, t_shape) } else { Feed::F32(&t_f, t_shape) };
         let (os, out) = unet
             .run(
                 &[
@@ -403,6 +403,16 @@ mod tests {
             "SDS on the analytic denoiser: PSNR {start:.2} dB -> {end:.2} dB in 150 steps (30 dB after {reached:?}), \
              {per_step:?} per step at 64 x 64"
         );
+        assert!(end > start + 15.0 && end > 30.0, "PSNR {start:.2} -> {end:.2} dB");
+    }
+
+    #[test]
+    fn an_fp16_export_is_fed_and_read_through_conversions_and_converges_the_same() {
+        let bundle = DiffusionBundle::load(&fixtures().join("diffusion-fp16")).unwrap();
+        assert_eq!(bundle.unet.input_dtype("sample"), Some("float16"));
+        let mut sds = Sds::new(bundle, SdsConfig::paper("a sks man, black short hair".into()));
+        let (start, end, _, reached) = run_field(&mut sds, 150);
+        println!("fp16 bundle: PSNR {start:.2} dB -> {end:.2} dB in 150 steps (30 dB after {reached:?})");
         assert!(end > start + 15.0 && end > 30.0, "PSNR {start:.2} -> {end:.2} dB");
     }
 
