@@ -417,6 +417,22 @@ mod tests {
     }
 
     #[test]
+    fn other_exporters_choices_give_the_same_result() {
+        // v-prediction on a linear beta schedule, a float32 timestep per batch row, int64 token ids and a VAE
+        // encoder returning mean and log-variance: each converted to what the SDS step needs.
+        let bundle = DiffusionBundle::load(&fixtures().join("diffusion-variants")).unwrap();
+        assert_eq!(bundle.scheduler.prediction_type, "v_prediction");
+        assert_eq!(bundle.unet.input_dtype("timestep"), Some("float32"));
+        assert_eq!(bundle.text_encoder.input_dtype("input_ids"), Some("int64"));
+        assert!(bundle.vae_encoder.outputs.iter().any(|t| t.name == "latent_parameters"));
+        let mut sds = Sds::new(bundle, SdsConfig::paper("a sks man, black short hair".into()));
+        assert!((sds.weight(0) - 0.0001).abs() < 1e-9, "the linear schedule's first beta");
+        let (start, end, _, reached) = run_field(&mut sds, 150);
+        println!("variants bundle: PSNR {start:.2} dB -> {end:.2} dB in 150 steps (30 dB after {reached:?})");
+        assert!(end > start + 15.0 && end > 30.0, "PSNR {start:.2} -> {end:.2} dB");
+    }
+
+    #[test]
     fn without_guidance_the_conditional_prediction_alone_barely_moves_it() {
         // The fixture's conditional target is 1/101 of the way from grey to the target: only TeCH's guidance
         // at s = 100 reaches it.
