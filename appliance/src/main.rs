@@ -1,6 +1,7 @@
 //! `lifelike`: the booth's command.
 //! - `lifelike demo`: a simulated booth session on embedded defaults.
 //! - `lifelike reconstruct PHOTO --out AVATAR.glb`: the avatar from any photo of a person.
+//! - `lifelike check-bundle DIR...`: verify and load model bundles as a booth would.
 //!
 //! `lifelike COMMAND --help` describes each command.
 
@@ -14,7 +15,8 @@ const USAGE: &str = "usage:
   lifelike demo [--seed N] [--out DIR] [--camera webcam|oak] [--texture-size N] [--render-size N]
                 [--geometry booth|paper|ci|off]
   lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
-                [--min-height M] [--max-height M]
+                [--min-height M] [--max-height M] [--diffusion DIR [--parser DIR --vqa DIR]]
+  lifelike check-bundle DIR...   verify and load model bundles (diffusion, parser, VQA) as a booth would
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap] [--no-hanging]
                 [--texture booth|direct|paper|ci|off] [--light known|estimated|none]
@@ -50,6 +52,16 @@ fn main() -> ExitCode {
             }
             Err(e) => Err(e),
         },
+        Some("check-bundle") if args.len() > 1 => raw[1..]
+            .iter()
+            .map(|dir| {
+                let dir = std::path::Path::new(dir);
+                lifelike_core::guidance::bundle::check(dir)
+                    .map(|c| format!("{}: {c}", dir.display()))
+                    .map_err(|e| e.to_string())
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(|lines| lines.join("\n")),
         Some(cmd @ ("kiosk" | "status" | "config")) => lifelike_appliance::kiosk::cli::main(cmd, &args[1..], USAGE),
         _ => {
             eprintln!("{USAGE}");

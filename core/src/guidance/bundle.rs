@@ -593,6 +593,52 @@ fn expect_kind(v: &Verified, kind: Kind) -> Result<()> {
     Ok(())
 }
 
+/// What [`check`] found: a bundle verified and loaded whole.
+#[derive(Clone, Debug)]
+pub struct Checked {
+    pub kind: Kind,
+    pub name: String,
+    pub files: usize,
+    pub bytes: u64,
+    /// The GPU execution providers its sessions use (empty: CPU).
+    pub providers: Vec<&'static str>,
+}
+
+impl fmt::Display for Checked {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let on = if self.providers.is_empty() { "CPU".to_string() } else { self.providers.join(", ") };
+        let size = match self.bytes {
+            b if b >= 1_000_000_000 => format!("{:.2} GB", b as f64 / 1e9),
+            b if b >= 1_000_000 => format!("{:.1} MB", b as f64 / 1e6),
+            b => format!("{:.1} KB", b as f64 / 1e3),
+        };
+        write!(
+            f,
+            "{} bundle {:?}: {} files, {size}, every hash and tensor as the manifest says; loads on {on}",
+            self.kind, self.name, self.files
+        )
+    }
+}
+
+/// Verifies and loads the bundle in `dir` as its manifest's kind says, for an operator who has just copied one
+/// to a booth (`lifelike check-bundle`); the sessions are dropped again.
+pub fn check(dir: &Path) -> Result<Checked> {
+    let v = verify(dir)?;
+    let kind = v.manifest.kind;
+    match kind {
+        Kind::Diffusion => drop(DiffusionBundle::load(dir)?),
+        Kind::Parser => drop(ParserBundle::load(dir)?),
+        Kind::Vqa => drop(VqaBundle::load(dir)?),
+    }
+    Ok(Checked {
+        kind,
+        name: v.manifest.name.clone(),
+        files: v.manifest.files.len(),
+        bytes: v.manifest.files.iter().map(|f| f.bytes).sum(),
+        providers: gpu_providers(),
+    })
+}
+
 // ---------------------------------------------------------------------------------------------------------------
 // Diffusion
 
@@ -1160,6 +1206,17 @@ mod tests {
         for d in [dir, good] {
             std::fs::remove_dir_all(d).unwrap();
         }
+    }
+
+    #[test]
+    fn every_fixture_bundle_checks() {
+        for kind in ["diffusion", "diffusion-fp16", "diffusion-variants", "parser", "vqa"] {
+            let c = check(&fixtures().join(kind)).unwrap();
+            assert!(c.to_string().contains("loads on CPU"), "{c}");
+        }
+        let c = check(&fixtures().join("parser")).unwrap();
+        assert_eq!((c.kind, c.files), (Kind::Parser, 2));
+        assert!(check(&fixtures()).unwrap_err().to_string().contains("missing bundle manifest"));
     }
 
     #[test]
