@@ -19,7 +19,7 @@ const USAGE: &str = "usage:
   lifelike check-bundle DIR...   verify and load model bundles (diffusion, parser, VQA) as a booth would
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap] [--no-hanging]
-                [--texture booth|direct|paper|ci|off] [--light known|estimated|none]
+                [--texture booth|direct|paper|ci|off] [--light known|estimated|none] [--diffusion DIR]
   lifelike kiosk [--config FILE] [--camera sim|v4l2|depthai] [--profile booth|small] [--auto-guests N] [--dir DIR]
                 [--summary FILE] [--geometry booth|ci|off] [--controller none|hid|simulated]
   lifelike status [--config FILE | --socket PATH]
@@ -141,7 +141,10 @@ const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photograp
   --texture booth|direct|paper|ci|off   the texture stage's profile (off: the body's projected texture;
                                   direct: no Ψ_c, the de-lit photo and the continuation baked as they are)
   --light known|estimated|none    de-light with the simulated booth's light (default), one estimated from the
-                                  photo, or not at all";
+                                  photo, or not at all
+  --diffusion DIR                 a diffusion model bundle: TeCH's score distillation (\"a sks person\") in the
+                                  stages whose profile weights it (texture: booth, ci, paper; geometry: paper);
+                                  SDS steps and time per step per subject";
 
 /// `--help` / `-h` for `demo` and `eval` (`reconstruct` parses its own), `lifelike help` and `lifelike --help`.
 fn help_text(args: &[String]) -> Option<String> {
@@ -167,6 +170,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         signals: lifelike_core::geometry::Signals::default(),
         texture: None,
         lighting: LightingChoice::Known,
+        diffusion: None,
     };
     let mut geometry: Option<String> = None;
     let mut texture: Option<String> = None;
@@ -213,6 +217,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--gap" => options.signals.gap_hull = true,
             "--no-hanging" => options.signals.hanging_garment = false,
             "--texture" => texture = Some(value()?),
+            "--diffusion" => options.diffusion = Some(value()?.into()),
             "--light" => {
                 options.lighting = match value()?.as_str() {
                     "known" => LightingChoice::Known,

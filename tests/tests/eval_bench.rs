@@ -29,6 +29,7 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
         signals: lifelike_core::geometry::Signals::default(),
         texture: lifelike_core::texture::TextureProfile::named("ci"),
         lighting: lifelike_appliance::eval::LightingChoice::Known,
+        diffusion: None,
     };
     let run = run(&options).expect("the bench runs");
     println!("{}", run.table);
@@ -99,6 +100,46 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
     assert!(json["peak_rss_mb"].as_f64().unwrap() > 0.0);
     let markdown = std::fs::read_to_string(&run.markdown).unwrap();
     assert!(markdown.contains("| **mean** | visual hull |"));
+}
+
+/// With a diffusion bundle (the project's analytic-denoiser fixture) the bench runs TeCH's score distillation
+/// where the profiles weight it (the ci texture stage) and reports its steps and time per step per subject; it
+/// also scores the intake's person mask against the truth.
+#[test]
+fn with_a_diffusion_bundle_the_bench_reports_its_sds_steps_and_the_person_mask() {
+    let out = std::env::temp_dir().join(format!("lifelike-eval-sds-{}", std::process::id()));
+    let options = EvalOptions {
+        subjects: vec![SubjectSpec::Sim(101)],
+        profile: Profile::Small,
+        camera: CameraModel::Webcam720p,
+        out_dir: out.clone(),
+        label: "sds".into(),
+        geometry: lifelike_core::geometry::GeometryProfile::named("ci"),
+        signals: lifelike_core::geometry::Signals::default(),
+        texture: lifelike_core::texture::TextureProfile::named("ci"),
+        lighting: lifelike_appliance::eval::LightingChoice::Known,
+        diffusion: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/fixtures/diffusion")),
+    };
+    let run = run(&options).expect("the bench runs with the bundle");
+    let subject = &run.subjects[0];
+    println!("SDS: {} steps, {:.2} ms each; mask IoU {:.4}", subject.sds_steps, subject.sds_step_ms, subject.mask_iou);
+    assert!(subject.sds_steps > 0, "no SDS step with a bundle and a texture profile that weights it");
+    assert!(subject.sds_step_ms > 0.0 && subject.sds_step_ms.is_finite());
+    // The fused mask's bar (as the booth slice's): a fitted guest in front of the clean plate.
+    assert!(subject.mask_iou >= 0.97, "mask IoU {}", subject.mask_iou);
+    assert!(subject.methods.iter().all(|(_, s)| s.chamfer_cm.is_finite() && s.psnr_db.is_finite()));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&run.json).unwrap()).unwrap();
+    assert_eq!(json["subjects"][0]["sds"]["steps"].as_u64(), Some(subject.sds_steps as u64));
+    assert!(json["subjects"][0]["person_mask"]["iou"].as_f64().unwrap() >= 0.97);
+    assert!(out.join("sim-101").join("mask.png").exists());
+    // A folder that is no diffusion bundle is refused before any subject is photographed.
+    let refused = lifelike_appliance::eval::run(&EvalOptions {
+        diffusion: Some(out.join("sim-101")),
+        out_dir: out.join("refused"),
+        ..options
+    });
+    assert!(refused.as_ref().is_err_and(|e| e.starts_with("--diffusion: ")), "{:?}", refused.err());
+    assert!(!out.join("refused").join("sim-101").exists());
 }
 
 #[test]

@@ -12,10 +12,14 @@ use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
 use lifelike_core::frame::FrameSource;
 use lifelike_core::geometry::{GeometryProfile, Signals};
+use lifelike_core::guidance::Guidance;
+use lifelike_core::guidance::bundle::DiffusionBundle;
+use lifelike_core::guidance::prompt::SUBJECT_TOKEN;
+use lifelike_core::guidance::sds::{Sds, SdsConfig};
 use lifelike_core::image::LinearImage;
 use lifelike_core::mesh::{SeamSplit, SkinnedMesh};
 use lifelike_core::person::PersonModels;
-use lifelike_core::pipeline::{StageOptions, reconstruct};
+use lifelike_core::pipeline::{StageOptions, reconstruct, reconstruct_guided};
 use lifelike_core::texture::{Lighting, TextureProfile};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 use serde_json::json;
@@ -64,6 +68,9 @@ pub struct EvalOptions {
     /// The light the texture stage de-lights with: the simulated booth's own (`known`), estimated from the photo,
     /// or none.
     pub lighting: LightingChoice,
+    /// A diffusion model bundle: TeCH's score distillation (prompt "a sks person") in the stages whose profile
+    /// weights it; its steps and time per step are reported per subject.
+    pub diffusion: Option<PathBuf>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -87,6 +94,9 @@ pub struct SubjectResult {
     pub methods: Vec<(String, Scores)>,
     /// Wall time of each reconstruction stage, milliseconds.
     pub stages_ms: Vec<(String, f64)>,
+    /// Score-distillation steps taken for this subject and their mean time, milliseconds (0 without a bundle).
+    pub sds_steps: usize,
+    pub sds_step_ms: f64,
     /// The intake's person mask against the true coverage: IoU, person pixels lost, backdrop pixels taken.
     pub mask_iou: f32,
     pub mask_missed_px: usize,
@@ -153,6 +163,14 @@ fn score_person_mask(mask: &lifelike_core::matte::PersonMask, truth: &[bool]) ->
 
 pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
     let started = Instant::now();
+    // The bundle is verified before any work (a wrong one is refused with nothing written).
+    let mut sds = match &options.diffusion {
+        Some(dir) => {
+            let bundle = DiffusionBundle::load(dir).map_err(|e| format!("--diffusion: {e}"))?;
+            Some(Sds::new(bundle, SdsConfig::paper(format!("a {SUBJECT_TOKEN} person"))))
+        }
+        None => None,
+    };
     let body = BodyModel::load_default().map_err(|e| format!("cannot load the body model: {e}"))?;
     let models = PersonModels::load_default().map_err(|e| format!("cannot load the person models: {e}"))?;
     std::fs::create_dir_all(&options.out_dir)
@@ -208,7 +226,24 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
                 LightingChoice::AsIs => Lighting::AsIs,
             },
         };
-        let run = reconstruct(&models, &body, &input, &stages).map_err(|e| format!("{name}: {e}"))?;
+        let sds_before = sds.as_ref().map_or(0, |g| g.step_times.len());
+        let run = match sds.as_mut() {
+            Some(g) => reconstruct_guided(&models, &body, &input, &stages, g),
+            None => reconstruct(&models, &body, &input, &stages),
+        }
+        .map_err(|e| format!("{name}: {e}"))?;
+        let (sds_steps, sds_step_ms) = sds.as_ref().map_or((0, 0.0), |g| {
+            let steps = &g.step_times[sds_before..];
+            (steps.len(), steps.iter().map(|d| d.as_secs_f64() * 1e3).sum::<f64>() / steps.len().max(1) as f64)
+        });
+        if let Some(g) = &sds {
+            eprintln!(
+                "  guidance {} with \"{}\": {sds_steps} SDS steps, {sds_step_ms:.1} ms each{}",
+                g.name(),
+                g.config.prompt,
+                g.last_error.as_ref().map(|e| format!(" (a step failed: {e})")).unwrap_or_default()
+            );
+        }
         let total_ms = t.elapsed().as_secs_f64() * 1e3;
         let mut stages_ms: Vec<(String, f64)> =
             run.timings.iter().map(|(s, d)| (s.to_string(), d.as_secs_f64() * 1e3)).collect();
@@ -374,6 +409,8 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
             kind: spec.garment_kind().into(),
             methods: scored,
             stages_ms,
+            sds_steps,
+            sds_step_ms,
             mask_iou: mask_score.iou,
             mask_missed_px: mask_score.missed,
             mask_extra_px: mask_score.extra,
@@ -426,6 +463,7 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
         "total_s": total_s,
         "subjects": results.iter().map(|r| json!({
             "name": r.name,
+            "sds": json!({"steps": r.sds_steps, "mean_step_ms": r.sds_step_ms}),
             "person_mask": json!({"iou": r.mask_iou, "missed_px": r.mask_missed_px, "extra_px": r.mask_extra_px}),
             "stages_ms": r.stages_ms.iter().map(|(s, ms)| json!({"stage": s, "ms": ms})).collect::<Vec<_>>(),
             "methods": r.methods.iter().map(|(m, s)| json!({"method": m, "scores": scores_json(s)})).collect::<Vec<_>>(),
