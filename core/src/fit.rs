@@ -226,8 +226,9 @@ impl Problem<'_> {
         let mut r = Vec::with_capacity(256);
 
         // Keypoint reprojection.
+        let keypoints = self.model.keypoints(&posed);
         let sigma = (self.options.keypoint_sigma * h) as f64;
-        for (k, p) in self.model.keypoints(&posed).iter().enumerate() {
+        for (k, p) in keypoints.iter().enumerate() {
             match self.obs.keypoints[k] {
                 Some(kp) => {
                     let (xy, _) = cam.project(*p);
@@ -304,14 +305,12 @@ impl Problem<'_> {
         // The turn from depth: across the shoulders and the hips, the body's left-less-right depth as the sensor
         // measured it. Used in both stages: keypoints and contact alone chose a 28-degree turn for a guest turned
         // 12 (the far side 23 cm off), beyond the per-point depth term's gate that would have pulled it back.
-        if !self.torso_depth.is_empty() {
-            let keypoints = self.model.keypoints(&posed);
-            for &((left, right), measured) in &self.torso_depth {
-                let inset = |a: Vec3, b: Vec3| a + TORSO_INSET * (0.5 * (a + b) - a);
-                let z = |p: Vec3| cam.world_to_camera.transform_point3(p).z;
-                let fitted = z(inset(keypoints[left], keypoints[right])) - z(inset(keypoints[right], keypoints[left]));
-                r.push((fitted - measured) as f64 / TORSO_DEPTH_SIGMA_M);
-            }
+        let inset = |a: Vec3, b: Vec3| a + TORSO_INSET * (0.5 * (a + b) - a);
+        let depth_of = |p: Vec3| cam.world_to_camera.transform_point3(p).z;
+        for &((left, right), measured) in &self.torso_depth {
+            let (a, b) = (keypoints[left], keypoints[right]);
+            let fitted = depth_of(inset(a, b)) - depth_of(inset(b, a));
+            r.push((fitted - measured) as f64 / TORSO_DEPTH_SIGMA_M);
         }
 
         // Priors: the average guest, the booth's stance, feet on the floor.

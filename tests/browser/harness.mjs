@@ -75,3 +75,18 @@ export async function report(browser, url) {
   out.consoleErrors = errors;
   return out;
 }
+
+// A check of one page: serves `pages` and `roots`, opens `url` (a path on the server) in Chromium, and returns
+// its report (or the error that stopped it), with the browser and the server closed again.
+export async function reportOfPage(t, outDir, pages, roots, url) {
+  const server = await serve(pages, roots);
+  const { browser, close } = await launch(t, outDir);
+  try {
+    return await report(browser, `${server.base}${url}`);
+  } catch (e) {
+    return { error: String(e && e.stack || e) };
+  } finally {
+    await close();
+    server.close();
+  }
+}

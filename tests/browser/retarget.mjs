@@ -10,7 +10,7 @@
 
 import fs from 'node:fs';
 import path from 'node:path';
-import { fail, launch, report, serve, tools as findTools } from './harness.mjs';
+import { fail, reportOfPage, tools as findTools } from './harness.mjs';
 
 const [glbPath, outDir] = process.argv.slice(2);
 if (!glbPath || !outDir) fail('retarget.mjs', 'usage: retarget.mjs AVATAR.glb OUT_DIR');
@@ -275,17 +275,7 @@ try {
 window.__report = report;
 `;
 
-const server = await serve(
+const result = await reportOfPage(tools, outDir,
   { '/retarget.html': [PAGE, 'text/html'], '/retarget-check.js': [CHECK, 'text/javascript'], '/avatar.glb': [glb, 'model/gltf-binary'] },
-  { '/three/': path.join(tools.modules('three'), 'three') });
-const { browser, close } = await launch(tools, outDir);
-let result;
-try {
-  result = await report(browser, `${server.base}/retarget.html`);
-} catch (e) {
-  result = { error: String(e && e.stack || e) };
-} finally {
-  await close();
-  server.close();
-}
+  { '/three/': path.join(tools.modules('three'), 'three') }, '/retarget.html');
 process.stdout.write(JSON.stringify(result) + '\n');

@@ -9,7 +9,7 @@
 
 import fs from 'node:fs';
 import path from 'node:path';
-import { fail, launch, report, serve, tools as findTools } from './harness.mjs';
+import { fail, reportOfPage, tools as findTools } from './harness.mjs';
 
 const [vrmPath, outDir] = process.argv.slice(2);
 if (!vrmPath || !outDir) fail('vrm.mjs', 'usage: vrm.mjs AVATAR.vrm OUT_DIR');
@@ -120,17 +120,7 @@ try {
 window.__report = report;
 `;
 
-const server = await serve(
+const result = await reportOfPage(tools, outDir,
   { '/vrm.html': [PAGE, 'text/html'], '/vrm-check.js': [CHECK, 'text/javascript'], '/avatar.vrm': [fs.readFileSync(vrmPath), 'model/gltf-binary'] },
-  { '/three/': path.join(modules, 'three'), '/pixiv/': path.join(modules, '@pixiv') });
-const { browser, close } = await launch(tools, outDir);
-let result;
-try {
-  result = await report(browser, `${server.base}/vrm.html`);
-} catch (e) {
-  result = { error: String(e && e.stack || e) };
-} finally {
-  await close();
-  server.close();
-}
+  { '/three/': path.join(modules, 'three'), '/pixiv/': path.join(modules, '@pixiv') }, '/vrm.html');
 process.stdout.write(JSON.stringify(result) + '\n');

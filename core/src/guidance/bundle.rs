@@ -624,19 +624,19 @@ impl fmt::Display for Checked {
 /// to a booth (`lifelike check-bundle`); the sessions are dropped again.
 pub fn check(dir: &Path) -> Result<Checked> {
     let v = verify(dir)?;
-    let kind = v.manifest.kind;
-    match kind {
-        Kind::Diffusion => drop(DiffusionBundle::load(dir)?),
-        Kind::Parser => drop(ParserBundle::load(dir)?),
-        Kind::Vqa => drop(VqaBundle::load(dir)?),
-    }
-    Ok(Checked {
-        kind,
+    let checked = Checked {
+        kind: v.manifest.kind,
         name: v.manifest.name.clone(),
         files: v.manifest.files.len(),
         bytes: v.manifest.files.iter().map(|f| f.bytes).sum(),
         providers: gpu_providers(),
-    })
+    };
+    match checked.kind {
+        Kind::Diffusion => drop(DiffusionBundle::from_verified(v)?),
+        Kind::Parser => drop(ParserBundle::from_verified(v)?),
+        Kind::Vqa => drop(VqaBundle::from_verified(v)?),
+    }
+    Ok(checked)
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -712,11 +712,18 @@ impl fmt::Debug for DiffusionBundle {
 
 impl DiffusionBundle {
     pub fn load(dir: &Path) -> Result<Self> {
-        let v = verify(dir)?;
+        Self::from_verified(verify(dir)?)
+    }
+
+    /// Loads a bundle [`verify`] has checked (its files are not hashed again).
+    pub fn from_verified(v: Verified) -> Result<Self> {
         expect_kind(&v, Kind::Diffusion)?;
         let cfg: DiffusionConfig = config(&v)?;
         if cfg.resolution == 0 || cfg.resolution % 8 != 0 {
-            return Err(Error::asset(dir.join(MANIFEST_FILE), "diffusion config: resolution must be a multiple of 8"));
+            return Err(Error::asset(
+                v.dir.join(MANIFEST_FILE),
+                "diffusion config: resolution must be a multiple of 8",
+            ));
         }
         let scheduler: SchedulerConfig = v.read_json("scheduler/scheduler_config.json")?;
         let sched_path = v.file("scheduler/scheduler_config.json");
@@ -756,7 +763,7 @@ impl DiffusionBundle {
         let mut take = |p: &str| graphs.remove(p).expect("loaded");
         Ok(DiffusionBundle {
             name: v.manifest.name.clone(),
-            dir: dir.to_path_buf(),
+            dir: v.dir.clone(),
             text_encoder: take("text_encoder/model.onnx"),
             unet: take("unet/model.onnx"),
             vae_encoder: take("vae_encoder/model.onnx"),
@@ -792,7 +799,11 @@ pub struct ParserBundle {
 
 impl ParserBundle {
     pub fn load(dir: &Path) -> Result<Self> {
-        let v = verify(dir)?;
+        Self::from_verified(verify(dir)?)
+    }
+
+    /// Loads a bundle [`verify`] has checked (its files are not hashed again).
+    pub fn from_verified(v: Verified) -> Result<Self> {
         expect_kind(&v, Kind::Parser)?;
         let config: ParserConfig = config(&v)?;
         let logits = v.entry("model.onnx").outputs.as_ref().and_then(|o| o.iter().find(|t| t.name == "logits"));
@@ -800,7 +811,7 @@ impl ParserBundle {
             && *c as usize != config.labels.len()
         {
             return Err(Error::asset(
-                dir.join(MANIFEST_FILE),
+                v.dir.join(MANIFEST_FILE),
                 format!("model.onnx has {c} classes, the config names {}", config.labels.len()),
             ));
         }
@@ -880,7 +891,11 @@ pub struct ImageEmbeds {
 
 impl VqaBundle {
     pub fn load(dir: &Path) -> Result<Self> {
-        let v = verify(dir)?;
+        Self::from_verified(verify(dir)?)
+    }
+
+    /// Loads a bundle [`verify`] has checked (its files are not hashed again).
+    pub fn from_verified(v: Verified) -> Result<Self> {
         expect_kind(&v, Kind::Vqa)?;
         let config: VqaConfig = config(&v)?;
         let vocab: Vec<String> = v.read_text("vocab.txt")?.lines().map(str::to_string).collect();
