@@ -177,6 +177,8 @@ pub fn texture_clothed_guided(
 ) -> Result<TextureReport> {
     let rig = SurfaceRig::of(&rigged.avatar.mesh, &rigged.surface_vertex, clothed.positions.len())?;
     let part = rig.dominant_part();
+    let face_of_body = crate::geometry::prior::face_weights(body);
+    let face: Vec<f32> = rig.source.iter().map(|&v| face_of_body.get(v as usize).copied().unwrap_or(0.0)).collect();
     let photo = LinearImage::from_srgb8(input.photo);
     let texture_input = TextureInput {
         body,
@@ -184,6 +186,7 @@ pub fn texture_clothed_guided(
         bind: &rig.bind,
         triangles: &clothed.triangles,
         part: &part,
+        face: &face,
         camera: input.camera,
         photo: &photo,
         mask,

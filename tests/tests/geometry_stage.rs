@@ -384,3 +384,53 @@ fn the_paper_profile_runs_end_to_end_on_a_shortened_schedule() {
     assert!(r.l_init.sqrt() < 6e-3, "L_init RMS {} unit", r.l_init.sqrt());
     assert!(Topology::of(&g.triangles).is_closed_manifold());
 }
+
+#[test]
+fn the_face_is_taken_from_the_fitted_body_and_what_stands_off_it_stays() {
+    use lifelike_core::geometry::extract::face_from_body;
+    use lifelike_core::geometry::prior::face_weights;
+    let body = body();
+    let n = body.body_vertex_count;
+    let rest = &body.template[..n];
+    let face = face_weights(body);
+    // The face is the front of the head below the brow: the nose and the eyes in it, the crown and the ears not.
+    let k = body.keypoints(&body.template);
+    let nearest = |p: glam::Vec3| (0..n).min_by(|&a, &b| rest[a].distance(p).total_cmp(&rest[b].distance(p))).unwrap();
+    assert_eq!(face[nearest(k[0])], 1.0, "nose");
+    assert_eq!(face[nearest(k[1])], 1.0, "left eye");
+    assert_eq!(face[nearest(k[3])], 0.0, "left ear");
+    let crown = (0..n).max_by(|&a, &b| rest[a].y.total_cmp(&rest[b].y)).unwrap();
+    assert_eq!(face[crown], 0.0, "crown");
+    // A stand-in for the stage's surface: the body pushed out by 2 cm with seeded ripples of up to 5 mm, and the
+    // left half of the face under a hood 8 cm off it.
+    let normals = lifelike_core::mesh::vertex_normals(rest, &body.triangles);
+    let mut rng = lifelike_core::rng::SplitMix64::new(7);
+    let hooded = |v: usize| face[v] > 0.0 && rest[v].x > 0.02;
+    let surface: Vec<glam::Vec3> = (0..n)
+        .map(|v| {
+            let off = if hooded(v) { 0.08 } else { 0.02 + 0.005 * (2.0 * rng.next_f32() - 1.0) };
+            rest[v] + normals[v] * off
+        })
+        .collect();
+    let mut restored = surface.clone();
+    let moved = face_from_body(&mut restored, &body.triangles, body, rest, &face).unwrap();
+    let index = lifelike_core::eval::SurfaceIndex::build(&Surface::new("body", rest, &body.triangles).unwrap());
+    let full: Vec<usize> = (0..n).filter(|&v| face[v] == 1.0 && !hooded(v) && rest[v].x < -0.01).collect();
+    assert!(full.len() > 200, "{} full-face vertices", full.len());
+    let worst = full.iter().map(|&v| index.closest(restored[v]).distance).fold(0.0f32, f32::max);
+    // Within a millimetre: the blend weight is read where a vertex starts, 2 cm out, where near the face's border
+    // it is a few percent short of 1 (the rest of the 2 cm stays).
+    assert!(worst < 1e-3, "a face vertex is {worst} m off the body after the restoration");
+    // Off the face nothing moves: the head's back, the hands; under the hood neither.
+    let head_bone = |v: usize| body.bones[body.dominant_bone(v)].name.ends_with("Head");
+    for v in 0..n {
+        if (!head_bone(v) && !body.bones[body.dominant_bone(v)].name.ends_with("Neck")) || rest[v].z < k[3].z - 0.03 {
+            assert_eq!(restored[v], surface[v], "vertex {v} off the face moved");
+        }
+        // (The hood is 8 cm off its own vertex; the nose may come nearer than the 5 cm the face reaches.)
+        if hooded(v) && index.closest(surface[v]).distance > 0.05 {
+            assert_eq!(restored[v], surface[v], "vertex {v} under the hood moved");
+        }
+    }
+    assert!(moved >= full.len() && moved < 3 * full.len(), "{moved} moved");
+}

@@ -33,6 +33,9 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
         .zip(&mesh.weights)
         .map(|(j, w)| j[(0..4).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap()] as usize)
         .collect();
+    let face_of_body = lifelike_core::geometry::prior::face_weights(&body);
+    let face: Vec<f32> =
+        mesh.source_vertex.iter().map(|&v| face_of_body.get(v as usize).copied().unwrap_or(0.0)).collect();
     // The true surface stands in for the geometry stage's (its posed and A-pose spaces are the same here).
     let run = |light| {
         let input = TextureInput {
@@ -41,6 +44,7 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
             bind: &mesh.positions,
             triangles: &mesh.triangles,
             part: &part,
+            face: &face,
             camera,
             photo: &photo,
             mask: &mask,

@@ -122,6 +122,73 @@ fn taubin_smooth(positions: &mut [Vec3], triangles: &[[u32; 3]], passes: usize) 
     }
 }
 
+/// Where the face restoration reaches (metres from the fitted body): full up to `FACE_NEAR`, none past `FACE_FAR`,
+/// so hair or a hood that stands off the face keeps the stage's shape.
+const FACE_NEAR: f32 = 0.03;
+const FACE_FAR: f32 = 0.05;
+/// The face taken from the fitted body (as ECON takes SMPL-X's face and hands): at the booth's resolution the
+/// DMTet grid's cells are as large as a nose, so the stage folds the face into creases, and nothing in a photo
+/// at this distance says more about the face's shape than the body model. Surface vertices near the body's face
+/// move onto it, blended by the face weight and by distance (a fringe or a hood off the face stays).
+/// Returns how many vertices moved.
+pub fn face_from_body(
+    positions: &mut [Vec3],
+    triangles: &[[u32; 3]],
+    body: &BodyModel,
+    posed_body: &[Vec3],
+    face: &[f32],
+) -> Result<usize> {
+    let surface = Surface::new("fitted body", posed_body, &body.triangles)?;
+    let index = SurfaceIndex::build(&surface);
+    // How much each surface vertex takes the body's face, from where it starts.
+    let weight: Vec<f32> = positions
+        .par_iter()
+        .map(|&p| {
+            let c = index.closest(p);
+            if c.distance >= FACE_FAR || c.triangle as usize >= body.triangles.len() {
+                return 0.0;
+            }
+            let corners = body.triangles[c.triangle as usize].map(|v| v as usize);
+            let bary = barycentric(c.point, posed_body[corners[0]], posed_body[corners[1]], posed_body[corners[2]]);
+            let on_face: f32 = (0..3).map(|i| bary[i] * face[corners[i]]).sum();
+            on_face * ((FACE_FAR - c.distance) / (FACE_FAR - FACE_NEAR)).clamp(0.0, 1.0)
+        })
+        .collect();
+    let project = |positions: &mut [Vec3]| {
+        positions.par_iter_mut().zip(&weight).filter(|(_, w)| **w > 0.0).for_each(|(p, &w)| {
+            let c = index.closest(*p);
+            *p += w * (c.point - *p);
+        });
+    };
+    // Projection alone keeps the extracted vertices' uneven spacing, which folds triangles over the nose and the
+    // eyes; relaxing along the surface between projections spreads them out.
+    let edges = EdgeTable::of(triangles).edges;
+    let mut sum = vec![Vec3::ZERO; positions.len()];
+    let mut count = vec![0u32; positions.len()];
+    for _ in 0..FACE_RELAX_PASSES {
+        project(positions);
+        sum.iter_mut().for_each(|s| *s = Vec3::ZERO);
+        count.iter_mut().for_each(|c| *c = 0);
+        for &[a, b] in &edges {
+            let (a, b) = (a as usize, b as usize);
+            sum[a] += positions[b];
+            sum[b] += positions[a];
+            count[a] += 1;
+            count[b] += 1;
+        }
+        for (v, p) in positions.iter_mut().enumerate() {
+            if weight[v] > 0.0 && count[v] > 0 {
+                *p += 0.5 * weight[v] * (sum[v] / count[v] as f32 - *p);
+            }
+        }
+    }
+    project(positions);
+    Ok(weight.iter().filter(|&&w| w > 0.0).count())
+}
+
+/// Relax-and-project passes of the face restoration.
+const FACE_RELAX_PASSES: usize = 6;
+
 /// Smoothing passes of the transferred weights over the new mesh.
 const WEIGHT_SMOOTHING: usize = 10;
 /// Radius of the weight kernel on the skin, and its cap far from it (metres).

@@ -82,6 +82,8 @@ pub struct GeometryProfile {
     /// Taubin smoothing passes on the extracted surface (marching tetrahedra leaves facets the size of the grid's
     /// cells, which only the normal images see).
     pub surface_smoothing: usize,
+    /// The face taken from the fitted body after extraction ([`extract::face_from_body`]).
+    pub face_from_body: bool,
     /// The optimisation stops here and extracts what it has.
     pub time_budget: Duration,
 }
@@ -124,6 +126,7 @@ impl GeometryProfile {
             band_inside: 0.03,
             max_triangles: 60_000,
             surface_smoothing: SURFACE_SMOOTHING,
+            face_from_body: true,
             time_budget: Duration::from_secs(30),
         }
     }
@@ -154,6 +157,7 @@ impl GeometryProfile {
             max_triangles: 60_000,
             // The paper extracts the surface as it is.
             surface_smoothing: 0,
+            face_from_body: false,
             time_budget: Duration::from_secs(6 * 3600),
         }
     }
@@ -244,6 +248,8 @@ pub struct GeometryReport {
     pub end: LossTerms,
     pub l_init: f32,
     pub triangles: usize,
+    /// Surface vertices moved onto the fitted body's face.
+    pub face_vertices: usize,
     pub prior_measurements: usize,
     /// Seconds spent per part of the steps: Ψ_g forward, marching tets, render + losses, backward + Adam.
     pub step_seconds: [f64; 4],
@@ -846,8 +852,13 @@ pub fn reconstruct_geometry_guided(
         step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, false, None)?;
     report.end = final_terms.terms;
     let metres: Vec<Vec3> = mesh.positions.iter().map(|&u| frame_unit.to_metres(u)).collect();
-    let (positions, triangles) =
+    let (mut positions, triangles) =
         extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles, profile.surface_smoothing)?;
+    if profile.face_from_body {
+        let face = prior::face_weights(body);
+        report.face_vertices =
+            extract::face_from_body(&mut positions, &triangles, body, &input.fit.posed_vertices[..nb], &face)?;
+    }
     report.triangles = triangles.len();
     report.timings.push(("extract", t.elapsed()));
     Ok(ClothedGeometry { positions, triangles, hanging: prior.hanging, report })

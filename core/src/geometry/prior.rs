@@ -137,6 +137,11 @@ pub fn clothed_prior(
             }
         }
     }
+    // The face and the throat are skin: what the head's and the neck's outlines measured is hair (or a hood),
+    // which hangs at the sides and behind, not in front.
+    for ((t, f), n) in thickness.iter_mut().zip(face_weights(body)).zip(throat_weights(body)) {
+        *t *= 1.0 - f.max(n);
+    }
     let hanging = HangingGarment::find(body, fit, camera, mask, &|x, y| covered(x as i32, y as i32));
     if let Some(garment) = &hanging {
         // Under a hanging garment the legs are skin: the thickness their outer sides measured is the garment's,
@@ -149,6 +154,46 @@ pub fn clothed_prior(
     }
     let positions = (0..n).map(|v| posed[v] + normals[v] * thickness[v]).collect();
     ClothedPrior { positions, thickness, measured, hanging }
+}
+
+/// The face's bounds on the rest body: below the brow (eye level + this), in front of the ears (ear plane + this),
+/// each blended over `FACE_BLEND` so the restored face meets the stage's head without a step.
+const FACE_BROW_ABOVE_EYES: f32 = 0.035;
+const FACE_FRONT_OF_EARS: f32 = 0.025;
+const FACE_BLEND: f32 = 0.015;
+
+/// How much of each body vertex is face (0..1): head vertices below the brow and in front of the ears, on the
+/// rest body (facing +z, keypoints COCO: 0 nose, 1-2 eyes, 3-4 ears).
+pub fn face_weights(body: &BodyModel) -> Vec<f32> {
+    let n = body.body_vertex_count;
+    let rest = &body.template[..n];
+    let k = body.keypoints(&body.template);
+    let eyes_y = 0.5 * (k[1].y + k[2].y);
+    let ears_z = 0.5 * (k[3].z + k[4].z);
+    let ramp = |x: f32| (x / FACE_BLEND).clamp(0.0, 1.0);
+    (0..n)
+        .map(|v| {
+            let bone = body.bones[body.dominant_bone(v)].name.trim_start_matches("mixamorig:");
+            if !(bone == "Head" || bone.starts_with("HeadTop") || bone.contains("Eye")) {
+                return 0.0;
+            }
+            let p = rest[v];
+            ramp(eyes_y + FACE_BROW_ABOVE_EYES - p.y) * ramp(p.z - ears_z - FACE_FRONT_OF_EARS)
+        })
+        .collect()
+}
+
+/// How much of each body vertex is throat (0..1): the front half of the neck on the rest body, blended as the
+/// face.
+pub fn throat_weights(body: &BodyModel) -> Vec<f32> {
+    let n = body.body_vertex_count;
+    let is_neck = |v: usize| body.bones[body.dominant_bone(v)].name.trim_start_matches("mixamorig:") == "Neck";
+    let (sum, count) =
+        (0..n).filter(|&v| is_neck(v)).fold((0.0f32, 0usize), |(s, c), v| (s + body.template[v].z, c + 1));
+    let centre_z = sum / count.max(1) as f32;
+    (0..n)
+        .map(|v| if is_neck(v) { ((body.template[v].z - centre_z) / FACE_BLEND).clamp(0.0, 1.0) } else { 0.0 })
+        .collect()
 }
 
 /// The world point at pixel (u, v) and camera depth `depth`.

@@ -228,6 +228,9 @@ pub struct TextureInput<'a> {
     pub triangles: &'a [[u32; 3]],
     /// The body bone that moves each vertex most.
     pub part: &'a [usize],
+    /// How much of each vertex is face (0..1, [`crate::geometry::prior::face_weights`] of its body vertex): the
+    /// unseen side of a nose or an eye socket is skin, not the hair the rest of the unseen head takes.
+    pub face: &'a [f32],
     pub camera: Camera,
     /// The photo, linear RGB, and the person mask.
     pub photo: &'a LinearImage,
@@ -371,7 +374,11 @@ pub fn reconstruct_texture(
     let started = Instant::now();
     let mut report = TextureReport::default();
     let (posed, bind, triangles) = (input.posed, input.bind, input.triangles);
-    if posed.len() != bind.len() || input.part.len() != posed.len() || triangles.is_empty() {
+    if posed.len() != bind.len()
+        || input.part.len() != posed.len()
+        || input.face.len() != posed.len()
+        || triangles.is_empty()
+    {
         return Err(Error::Invalid("texture stage: the posed, A-pose and part arrays differ in length".into()));
     }
     profile.field.validate()?;
@@ -406,6 +413,9 @@ pub fn reconstruct_texture(
     let part_of = |tri: u32, b: [f32; 3]| {
         let k = (0..3).max_by(|&x, &y| b[x].total_cmp(&b[y])).unwrap_or(0);
         input.part[triangles[tri as usize][k] as usize]
+    };
+    let is_face = |tri: u32, b: [f32; 3]| -> bool {
+        (0..3).map(|k| b[k] * input.face[triangles[tri as usize][k] as usize]).sum::<f32>() > 0.5
     };
     let light = match input.lighting {
         Lighting::AsIs => None,
@@ -474,7 +484,7 @@ pub fn reconstruct_texture(
             texel_state.push(Seen::Yes(c));
             continue;
         }
-        if is_head(input.body, part) {
+        if is_head(input.body, part) && !is_face(tri, b) {
             texel_state.push(Seen::No(None));
             continue;
         }
@@ -538,6 +548,16 @@ pub fn reconstruct_texture(
                 .collect(),
         )
     };
+    let skin = median(
+        texels
+            .iter()
+            .zip(&texel_state)
+            .filter_map(|(&(_, tri, b), s)| match s {
+                Seen::Yes(c) if is_face(tri, b) => Some(*c),
+                _ => None,
+            })
+            .collect(),
+    );
     let mean_colour = obs_colours.iter().sum::<Vec3>() / obs_colours.len() as f32;
     let part_mean = |mut bone: usize| loop {
         let (sum, count) = part_sum[bone];
@@ -560,6 +580,7 @@ pub fn reconstruct_texture(
                 continue;
             }
             Seen::No(Some(c)) => c,
+            Seen::No(None) if skin.is_some() && is_face(tri, b) => skin.expect("checked"),
             Seen::No(None) => match hair {
                 Some(hair)
                     if is_head(input.body, part)
