@@ -18,7 +18,7 @@ const USAGE: &str = "usage:
                 [--min-height M] [--max-height M] [--diffusion DIR [--parser DIR --vqa DIR]]
   lifelike check-bundle DIR...   verify and load model bundles (diffusion, parser, VQA) as a booth would
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
-                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap] [--no-hanging]
+                [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap] [--no-hanging] [--no-face]
                 [--texture booth|direct|paper|ci|off] [--light known|estimated|none] [--diffusion DIR]
   lifelike kiosk [--config FILE] [--camera sim|v4l2|depthai] [--profile booth|small] [--auto-guests N] [--dir DIR]
                 [--summary FILE] [--geometry booth|ci|off] [--controller none|hid|simulated]
@@ -138,6 +138,7 @@ const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photograp
   --no-depth, --no-thickness      switch a signal of the geometry stage off
   --gap                           switch the prior's gap hull on
   --no-hanging                    switch the prior's hanging garment (skirt, dress, long coat) off
+  --no-face                       keep the stage's own face (not the fitted body's)
   --texture booth|direct|paper|ci|off   the texture stage's profile (off: the body's projected texture;
                                   direct: no Ψ_c, the de-lit photo and the continuation baked as they are)
   --light known|estimated|none    de-light with the simulated booth's light (default), one estimated from the
@@ -173,6 +174,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         diffusion: None,
     };
     let mut geometry: Option<String> = None;
+    let mut no_face = false;
     let mut texture: Option<String> = None;
     let mut out = None;
     let mut it = args.iter();
@@ -216,6 +218,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--no-thickness" => options.signals.prior_thickness = false,
             "--gap" => options.signals.gap_hull = true,
             "--no-hanging" => options.signals.hanging_garment = false,
+            "--no-face" => no_face = true,
             "--texture" => texture = Some(value()?),
             "--diffusion" => options.diffusion = Some(value()?.into()),
             "--light" => {
@@ -238,6 +241,9 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
                 .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off"))?,
         ),
     };
+    if no_face && let Some(g) = options.geometry.as_mut() {
+        g.face_from_body = false;
+    }
     options.texture = match texture.as_deref() {
         None if options.profile == Profile::Small => TextureProfile::named("ci"),
         None => TextureProfile::named("booth"),

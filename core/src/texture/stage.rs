@@ -4,9 +4,10 @@
 //! views of M_in and M_A, and L_CD on those views late in the schedule; then baked into the atlas.
 //!
 //! Without diffusion weights the unseen side needs a stand-in for L_SDS: [`l_continue`] pulls Ψ_c at unseen
-//! texels towards the colour of the garment they belong to — the photo's colour of the same body part in front of
-//! them where there is one (so stripes and checks carry round), the part's seen mean otherwise, hair on the back
-//! of the head — never one colour smeared over the body.
+//! texels towards the colour of the garment they belong to — the median photo colour of the same body part at the
+//! same height (so stripes carry round, a print or a fold on the front does not), the nearest photo pixel of the
+//! part where its row shows none of it, skin on the face, hair on the back of the head — never one colour smeared
+//! over the body.
 
 use super::atlas::{Atlas, build_atlas};
 use super::losses::{l_cd, l_recon};
@@ -27,6 +28,10 @@ use std::time::{Duration, Instant};
 
 /// Pixels searched around an unseen texel's projection for a trusted pixel of its own part.
 const CONTINUE_RADIUS: i64 = 10;
+/// Rows either side of an unseen texel's own that give its part's colour at that height, and the fewest trusted
+/// pixels that make that colour.
+const ROW_BAND: i64 = 2;
+const MIN_ROW_PIXELS: usize = 8;
 /// The unseen head above this fraction of the seen head's height (jaw to crown) is hair.
 const HAIR_FROM: f32 = 0.2;
 
@@ -448,13 +453,38 @@ pub fn reconstruct_texture(
         obs_colours.push(c);
     }
     report.recon_pixels = obs_points.len();
-    if obs_points.len() < 100 {
-        return Err(Error::Invalid(format!(
-            "texture stage: only {} pixels of the photo can be trusted on the surface",
-            obs_points.len()
-        )));
-    }
 
+    let median = |mut colours: Vec<Vec3>| -> Option<Vec3> {
+        if colours.is_empty() {
+            return None;
+        }
+        let mid = colours.len() / 2;
+        let mut channel = |c: usize| {
+            colours.select_nth_unstable_by(mid, |a, b| a[c].total_cmp(&b[c]));
+            colours[mid][c]
+        };
+        Some(Vec3::new(channel(0), channel(1), channel(2)))
+    };
+    // The garment across the body at each height: per part and image row, the median of the part's trusted
+    // pixels within ROW_BAND rows. An unseen texel takes it at the row it projects to, so horizontal stripes carry
+    // round while what is printed on the front (a logo) or shaded into it (a fold, a bust) stays on the front.
+    let mut by_row: std::collections::HashMap<(usize, u32), Vec<Vec3>> = std::collections::HashMap::new();
+    for &i in &trusted {
+        if let Some(c) = delit[i] {
+            by_row.entry((pixel_part[i], i as u32 / w)).or_default().push(c);
+        }
+    }
+    let row_colour = |part: usize, row: i64| -> Option<Vec3> {
+        let mut colours = Vec::new();
+        for y in row - ROW_BAND..=row + ROW_BAND {
+            if y >= 0
+                && let Some(list) = by_row.get(&(part, y as u32))
+            {
+                colours.extend_from_slice(list);
+            }
+        }
+        (colours.len() >= MIN_ROW_PIXELS).then(|| median(colours)).flatten()
+    };
     // Texels: their points in both poses, part, and whether the photo sees them.
     let texels = atlas.texels();
     let texel_bind: Vec<Vec3> = texels.iter().map(|&(_, tri, b)| at(bind, tri, b)).collect();
@@ -488,8 +518,14 @@ pub fn reconstruct_texture(
             texel_state.push(Seen::No(None));
             continue;
         }
-        // The trusted pixel of the same part nearest to where this texel projects: the part's front right there
-        // (stripes and checks carry round), or beside whatever hides it (the torso's back behind an arm).
+        if !is_face(tri, b)
+            && let Some(c) = row_colour(part, py)
+        {
+            texel_state.push(Seen::No(Some(c)));
+            continue;
+        }
+        // The trusted pixel of the same part nearest to where this texel projects: the face's own skin, or beside
+        // whatever hides the part's row (the torso's back behind an arm).
         let mut best: Option<(i64, Vec3)> = None;
         for dy in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
             for dx in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
@@ -525,17 +561,6 @@ pub fn reconstruct_texture(
         head_texels.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), (p, _, _)| (lo.min(p.y), hi.max(p.y)));
     // Hair: the median colour of the crown (the head's surface facing up), which is hair on nearly everyone; a
     // mean would mix in the forehead's skin. Without a crown in view, the top quarter of the seen head.
-    let median = |mut colours: Vec<Vec3>| -> Option<Vec3> {
-        if colours.is_empty() {
-            return None;
-        }
-        let mid = colours.len() / 2;
-        let mut channel = |c: usize| {
-            colours.select_nth_unstable_by(mid, |a, b| a[c].total_cmp(&b[c]));
-            colours[mid][c]
-        };
-        Some(Vec3::new(channel(0), channel(1), channel(2)))
-    };
     let crown: Vec<Vec3> = head_texels.iter().filter(|(_, _, n)| n.y > 0.6).map(|(_, c, _)| *c).collect();
     let hair = if crown.len() >= 20 {
         median(crown)
