@@ -37,7 +37,7 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
     let face: Vec<f32> =
         mesh.source_vertex.iter().map(|&v| face_of_body.get(v as usize).copied().unwrap_or(0.0)).collect();
     // The true surface stands in for the geometry stage's (its posed and A-pose spaces are the same here).
-    let run = |light| {
+    let run_with = |light, profile: &TextureProfile| {
         let input = TextureInput {
             body: &body,
             posed: &mesh.positions,
@@ -51,8 +51,9 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
             lighting: light,
             size: 512,
         };
-        reconstruct_texture(&input, &TextureProfile::ci(), &mut NoGuidance, 1).unwrap()
+        reconstruct_texture(&input, profile, &mut NoGuidance, 1).unwrap()
     };
+    let run = |light| run_with(light, &TextureProfile::ci());
     let lit = run(Lighting::AsIs);
     let delit = run(Lighting::Known(booth.light()));
     let estimated = run(Lighting::Estimated);
@@ -123,4 +124,56 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
     let smear = theirs.iter().map(|t| (*t - mean_truth).abs().element_sum() / 3.0).sum::<f32>() / theirs.len() as f32;
     println!("back view: mean absolute error {mae:.4}; painting it all the truth's mean colour would give {smear:.4}");
     assert!(mae < 0.8 * smear, "the back is no better than one colour smeared over it: {mae} vs {smear}");
+
+    // Ψ_c is a residual over the direct bake (the de-lit photo where seen, the continuation elsewhere): with every
+    // loss weighted zero it leaves that bake exactly as it is; with its losses it moves it only where they say
+    // (L_CD, late), where an absolute Ψ_c at the same steps drifts small parts towards the colours most pixels have.
+    let light = Lighting::Known(booth.light());
+    let direct = run_with(light, &TextureProfile::named("direct").unwrap());
+    let still = run_with(
+        light,
+        &TextureProfile { lambda_recon: 0.0, lambda_continue: 0.0, lambda_cd: 0.0, ..TextureProfile::ci() },
+    );
+    let mut absolute = TextureProfile { residual: false, ..TextureProfile::ci() };
+    absolute.field.mlp.output = lifelike_core::field::mlp::Activation::Sigmoid;
+    let absolute = run_with(light, &absolute);
+    let texels = direct.atlas.texels();
+    let gap = |a: &lifelike_core::texture::TexturedSurface| {
+        let d: Vec<f32> = texels
+            .iter()
+            .map(|&(t, _, _)| (a.albedo.pixels[t as usize] - direct.albedo.pixels[t as usize]).abs().max_element())
+            .collect();
+        (d.iter().sum::<f32>() / d.len() as f32, d.iter().copied().fold(0.0f32, f32::max))
+    };
+    let ((_, still_max), (residual_mean, _), (absolute_mean, _)) = (gap(&still), gap(&delit), gap(&absolute));
+    println!(
+        "from the direct bake: residual Ψ_c with no loss at most {still_max:.2e}; with its losses {residual_mean:.4} \
+         on average, an absolute Ψ_c {absolute_mean:.4}"
+    );
+    assert!(still_max < 1e-5, "a residual Ψ_c with nothing to pull it changed the bake by {still_max}");
+    assert!(
+        residual_mean < 0.5 * absolute_mean,
+        "the residual Ψ_c drifts from the bake as much as an absolute one: {residual_mean} vs {absolute_mean}"
+    );
+}
+
+#[test]
+fn a_parts_garment_colours_keep_checks_and_stripes_and_fold_a_print_or_shading_into_the_garment() {
+    use lifelike_core::texture::stage::garment_palette;
+    let grey = Vec3::new(0.20, 0.20, 0.21);
+    let teal = Vec3::new(0.01, 0.20, 0.20);
+    let mut rng = lifelike_core::rng::SplitMix64::new(3);
+    // Shading left after de-lighting: up to ±15% in brightness.
+    let mut shaded = |c: Vec3| c * (1.0 + 0.3 * (rng.next_f32() - 0.5));
+    let close = |palette: &[Vec3], c: Vec3| palette.iter().any(|p| (*p - c).abs().max_element() < 0.02);
+    let solid: Vec<Vec3> = (0..2000).map(|_| shaded(grey)).collect();
+    let palette = garment_palette(&solid);
+    assert!(palette.len() == 1 && close(&palette, grey), "a shaded solid shirt: {palette:?}");
+    let print: Vec<Vec3> = (0..2000).map(|i| if i % 12 == 0 { teal } else { shaded(grey) }).collect();
+    let palette = garment_palette(&print);
+    assert!(palette.len() == 1 && close(&palette, grey), "a shirt with an 8% chest print: {palette:?}");
+    let checks: Vec<Vec3> = (0..2000).map(|i| shaded(if i % 2 == 0 { teal } else { grey })).collect();
+    let palette = garment_palette(&checks);
+    assert!(palette.len() == 2 && close(&palette, grey) && close(&palette, teal), "checks: {palette:?}");
+    assert!(garment_palette(&[]).is_empty());
 }

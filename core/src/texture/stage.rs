@@ -4,10 +4,10 @@
 //! views of M_in and M_A, and L_CD on those views late in the schedule; then baked into the atlas.
 //!
 //! Without diffusion weights the unseen side needs a stand-in for L_SDS: [`l_continue`] pulls Ψ_c at unseen
-//! texels towards the colour of the garment they belong to — the median photo colour of the same body part at the
-//! same height (so stripes carry round, a print or a fold on the front does not), the nearest photo pixel of the
-//! part where its row shows none of it, skin on the face, hair on the back of the head — never one colour smeared
-//! over the body.
+//! texels towards the colour of the garment they belong to — the colour cluster ([`garment_palette`]) of the photo's
+//! pixel of the same body part nearest to where the texel projects (so checks and stripes carry round, a print or
+//! a fold's shading on the front does not), the face's own skin, hair on the back of the head — never one colour
+//! smeared over the body.
 
 use super::atlas::{Atlas, build_atlas};
 use super::losses::{l_cd, l_recon};
@@ -16,7 +16,7 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::field::adam::Adam;
 use crate::field::hash_grid::HashGridConfig;
-use crate::field::mlp::MlpConfig;
+use crate::field::mlp::{Activation, MlpConfig};
 use crate::field::network::{Field, FieldConfig, Tape};
 use crate::guidance::{CameraSampler, Guidance};
 use crate::image::LinearImage;
@@ -28,10 +28,11 @@ use std::time::{Duration, Instant};
 
 /// Pixels searched around an unseen texel's projection for a trusted pixel of its own part.
 const CONTINUE_RADIUS: i64 = 10;
-/// Rows either side of an unseen texel's own that give its part's colour at that height, and the fewest trusted
-/// pixels that make that colour.
-const ROW_BAND: i64 = 2;
-const MIN_ROW_PIXELS: usize = 8;
+/// Garment colour clusters per part: at most this many, a new one only this far (in √RGB) from the others, and
+/// a cluster with less than this share of the part's pixels folded into the nearest other.
+const MAX_GARMENT_COLOURS: usize = 3;
+const GARMENT_COLOUR_SPLIT: f32 = 0.12;
+const MIN_GARMENT_SHARE: f32 = 0.15;
 /// The unseen head above this fraction of the seen head's height (jaw to crown) is hair.
 const HAIR_FROM: f32 = 0.2;
 
@@ -139,6 +140,10 @@ pub struct TextureProfile {
     /// Seen texels keep the de-lit photo itself (the exact per-texel minimiser of L_recon, sharper than Ψ_c at
     /// the booth's step count); Ψ_c paints the rest.
     pub keep_seen_texels: bool,
+    /// Ψ_c as a residual over the direct bake (the de-lit photo where seen, the continuation elsewhere), its last
+    /// layer started at zero and its output unbounded: at the booth's few hundred steps an absolute Ψ_c drifts
+    /// small parts (feet, hands, the back of the head) towards the colours most pixels have.
+    pub residual: bool,
     pub time_budget: Duration,
 }
 
@@ -162,6 +167,7 @@ impl TextureProfile {
             view_size: 512,
             cd_photo_colours: 4096,
             keep_seen_texels: false,
+            residual: false,
             time_budget: Duration::from_secs(24 * 3600),
         }
     }
@@ -179,7 +185,10 @@ impl TextureProfile {
         };
         TextureProfile {
             name: "booth",
-            field: FieldConfig { mlp: MlpConfig::tech_colour(grid.output_dim() as u32), grid },
+            field: FieldConfig {
+                mlp: MlpConfig { output: Activation::None, ..MlpConfig::tech_colour(grid.output_dim() as u32) },
+                grid,
+            },
             steps: 160,
             steps_cd: 50,
             lambda_recon: 1.0,
@@ -193,6 +202,7 @@ impl TextureProfile {
             view_size: 96,
             cd_photo_colours: 1024,
             keep_seen_texels: true,
+            residual: true,
             time_budget: Duration::from_secs(15),
         }
     }
@@ -356,13 +366,17 @@ fn accumulate(
     tape: &mut Tape<f32>,
     grads: &mut crate::field::network::FieldGrads<f32>,
     weight: f32,
+    base: Option<&[Vec3]>,
     loss: impl FnOnce(&[Vec3]) -> (f32, Vec<Vec3>),
 ) -> f32 {
     if x.is_empty() || weight == 0.0 {
         return 0.0;
     }
     field.forward_train(x, tape);
-    let colours: Vec<Vec3> = tape.out.chunks(3).map(Vec3::from_slice).collect();
+    let colours: Vec<Vec3> = match base {
+        Some(base) => tape.out.chunks(3).zip(base).map(|(o, &b)| b + Vec3::from_slice(o)).collect(),
+        None => tape.out.chunks(3).map(Vec3::from_slice).collect(),
+    };
     let (l, g) = loss(&colours);
     let d_out: Vec<f32> = g.iter().flat_map(|v| (*v * weight).to_array()).collect();
     field.backward(x, tape, &d_out, grads, None);
@@ -443,13 +457,14 @@ pub fn reconstruct_texture(
     };
     let mut delit = vec![None; (w * h) as usize];
     let mut pixel_part = vec![usize::MAX; (w * h) as usize];
-    let (mut obs_points, mut obs_colours) = (Vec::new(), Vec::new());
+    let (mut obs_points, mut obs_colours, mut obs_surface) = (Vec::new(), Vec::new(), Vec::new());
     for &i in &trusted {
         let (tri, b) = (raster.triangle[i], raster.barycentric[i]);
         let c = delight(input.photo.pixels[i], normal_at(tri, b));
         delit[i] = Some(c);
         pixel_part[i] = part_of(tri, b);
         obs_points.push(at(bind, tri, b));
+        obs_surface.push((tri, b));
         obs_colours.push(c);
     }
     report.recon_pixels = obs_points.len();
@@ -465,26 +480,17 @@ pub fn reconstruct_texture(
         };
         Some(Vec3::new(channel(0), channel(1), channel(2)))
     };
-    // The garment across the body at each height: per part and image row, the median of the part's trusted
-    // pixels within ROW_BAND rows. An unseen texel takes it at the row it projects to, so horizontal stripes carry
-    // round while what is printed on the front (a logo) or shaded into it (a fold, a bust) stays on the front.
-    let mut by_row: std::collections::HashMap<(usize, u32), Vec<Vec3>> = std::collections::HashMap::new();
+    // Each part's garment colours: clusters of its trusted pixels' colours, the small ones (a print, a fold's
+    // shading) folded into the big ones. An unseen texel takes the cluster of the part's pixel nearest to where it
+    // projects: checks and stripes carry round, a chest print or a bust's shading does not.
+    let mut part_colours: Vec<Vec<Vec3>> = vec![Vec::new(); input.body.bones.len()];
     for &i in &trusted {
         if let Some(c) = delit[i] {
-            by_row.entry((pixel_part[i], i as u32 / w)).or_default().push(c);
+            part_colours[pixel_part[i]].push(c);
         }
     }
-    let row_colour = |part: usize, row: i64| -> Option<Vec3> {
-        let mut colours = Vec::new();
-        for y in row - ROW_BAND..=row + ROW_BAND {
-            if y >= 0
-                && let Some(list) = by_row.get(&(part, y as u32))
-            {
-                colours.extend_from_slice(list);
-            }
-        }
-        (colours.len() >= MIN_ROW_PIXELS).then(|| median(colours)).flatten()
-    };
+    let palettes: Vec<Vec<Vec3>> = part_colours.iter().map(|c| garment_palette(c)).collect();
+    let garment_colour = |part: usize, c: Vec3| -> Vec3 { nearest_colour(&palettes[part], c).unwrap_or(c) };
     // Texels: their points in both poses, part, and whether the photo sees them.
     let texels = atlas.texels();
     let texel_bind: Vec<Vec3> = texels.iter().map(|&(_, tri, b)| at(bind, tri, b)).collect();
@@ -518,14 +524,8 @@ pub fn reconstruct_texture(
             texel_state.push(Seen::No(None));
             continue;
         }
-        if !is_face(tri, b)
-            && let Some(c) = row_colour(part, py)
-        {
-            texel_state.push(Seen::No(Some(c)));
-            continue;
-        }
-        // The trusted pixel of the same part nearest to where this texel projects: the face's own skin, or beside
-        // whatever hides the part's row (the torso's back behind an arm).
+        // The trusted pixel of the same part nearest to where this texel projects: the part's front right there, or
+        // beside whatever hides it (the torso's back behind an arm); its garment colour (the face: the pixel's own).
         let mut best: Option<(i64, Vec3)> = None;
         for dy in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
             for dx in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
@@ -542,7 +542,8 @@ pub fn reconstruct_texture(
                 }
             }
         }
-        texel_state.push(Seen::No(best.map(|(_, c)| c)));
+        let face = is_face(tri, b);
+        texel_state.push(Seen::No(best.map(|(_, c)| if face { c } else { garment_colour(part, c) })));
     }
     let seen = texel_state.iter().filter(|s| matches!(s, Seen::Yes(_))).count();
     report.seen_fraction = seen as f32 / texels.len().max(1) as f32;
@@ -613,7 +614,7 @@ pub fn reconstruct_texture(
                 {
                     hair
                 }
-                _ => part_mean(part),
+                _ => garment_colour(part, part_mean(part)),
             },
         };
         targets.push(None);
@@ -622,10 +623,36 @@ pub fn reconstruct_texture(
     }
     report.timings.push(("observations", t.elapsed()));
 
+    // The direct bake: the de-lit photo where seen, the continuation elsewhere (what a zero-step Ψ_c gives, and
+    // what a residual Ψ_c adds to).
+    let direct = {
+        let mut unseen = cont_colours.iter();
+        let colours: Vec<(u32, Vec3)> = texels
+            .iter()
+            .zip(&targets)
+            .map(|(&(texel, _, _), seen)| (texel, seen.unwrap_or_else(|| *unseen.next().expect("one per unseen"))))
+            .collect();
+        atlas.bake(&colours)
+    };
+    let base_at = |tri: u32, b: [f32; 3]| -> Vec3 {
+        let uv = atlas.corner_uv[tri as usize];
+        direct.sample(b[0] * uv[0] + b[1] * uv[1] + b[2] * uv[2])
+    };
+    let residual = profile.residual;
+    let obs_base: Vec<Vec3> =
+        if residual { obs_surface.iter().map(|&(tri, b)| base_at(tri, b)).collect() } else { Vec::new() };
+
     // Ψ_c on M_A.
     let t = Instant::now();
     let domain = Domain::of(bind);
     let mut field = Field::<f32>::new(profile.field.clone(), seed)?;
+    if residual {
+        // Ψ_c = 0 at the start: the colour is the direct bake's.
+        let dims = field.mlp.config.layer_dims();
+        let last = *field.mlp.config.layer_offsets().last().expect("an MLP has layers");
+        let (i, o) = *dims.last().expect("an MLP has layers");
+        field.mlp.params[last..last + i * o + o].iter_mut().for_each(|p| *p = 0.0);
+    }
     let mut adam = Adam::for_field(&field, profile.table_lr, profile.mlp_lr, 5e-4);
     let mut grads = field.zero_grads();
     let mut tape = Tape::default();
@@ -639,12 +666,15 @@ pub fn reconstruct_texture(
     let cd_colours: Vec<Vec3> = (0..profile.cd_photo_colours.min(obs_colours.len()))
         .map(|_| obs_colours[(rng.next_u64() % obs_colours.len() as u64) as usize])
         .collect();
-    // A sampled view of M_in (`posed_view`) or M_A: its foreground pixels and their points on M_A.
-    let view_points = |posed_view: bool, camera: &Camera| -> (Vec<usize>, Vec<Vec3>) {
+    // A sampled view of M_in (`posed_view`) or M_A: its foreground pixels, their points on M_A and (residual)
+    // the direct bake's colours there.
+    let view_points = |posed_view: bool, camera: &Camera| -> (Vec<usize>, Vec<Vec3>, Vec<Vec3>) {
         let r = rasterize(camera, if posed_view { posed } else { bind }, triangles);
         let fg: Vec<usize> = (0..r.triangle.len()).filter(|&i| r.triangle[i] != NO_TRIANGLE).collect();
         let points = fg.iter().map(|&i| at(bind, r.triangle[i], r.barycentric[i])).collect();
-        (fg, points)
+        let base =
+            if residual { fg.iter().map(|&i| base_at(r.triangle[i], r.barycentric[i])).collect() } else { Vec::new() };
+        (fg, points, base)
     };
     let mut x = Vec::new();
     for step in 0..profile.steps {
@@ -661,7 +691,10 @@ pub fn reconstruct_texture(
             domain.push(obs_points[i], &mut x);
         }
         let targets_batch: Vec<Vec3> = batch.iter().map(|&i| obs_colours[i]).collect();
-        let lr = accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_recon, |c| l_recon(c, &targets_batch));
+        let base_batch: Vec<Vec3> = if residual { batch.iter().map(|&i| obs_base[i]).collect() } else { Vec::new() };
+        let base = residual.then_some(&base_batch[..]);
+        let lr =
+            accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_recon, base, |c| l_recon(c, &targets_batch));
         if step == 0 {
             report.l_recon[0] = lr;
         }
@@ -675,19 +708,22 @@ pub fn reconstruct_texture(
                 domain.push(cont_points[i], &mut x);
             }
             let tb: Vec<Vec3> = batch.iter().map(|&i| cont_colours[i]).collect();
-            accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_continue, |c| l_continue(c, &tb));
+            let base = residual.then_some(&tb[..]);
+            accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_continue, base, |c| l_continue(c, &tb));
         }
         // Sampled views, alternately of M_in and M_A: L_SDS when a guidance is there, L_CD late.
         let cd_on = step + profile.steps_cd >= profile.steps && profile.lambda_cd > 0.0;
         if cd_on || guidance.is_active() {
             let view = sampler.sample();
-            let (fg, points) = view_points(step % 2 == 0, &view.camera);
+            let (fg, points, view_base) = view_points(step % 2 == 0, &view.camera);
+            let base = residual.then_some(&view_base[..]);
             x.clear();
             for &p in &points {
                 domain.push(p, &mut x);
             }
             if cd_on {
-                let l = accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_cd, |c| l_cd(c, &cd_colours));
+                let l =
+                    accumulate(&field, &x, &mut tape, &mut grads, profile.lambda_cd, base, |c| l_cd(c, &cd_colours));
                 if report.l_cd[0] == 0.0 {
                     report.l_cd[0] = l;
                 }
@@ -698,7 +734,11 @@ pub fn reconstruct_texture(
                 field.forward_train(&x, &mut tape);
                 let mut image = vec![0.0f32; (view.camera.width * view.camera.height * 3) as usize];
                 for (k, &i) in fg.iter().enumerate() {
-                    image[3 * i..3 * i + 3].copy_from_slice(&tape.out[3 * k..3 * k + 3]);
+                    let mut c = Vec3::from_slice(&tape.out[3 * k..3 * k + 3]);
+                    if let Some(base) = base {
+                        c += base[k];
+                    }
+                    image[3 * i..3 * i + 3].copy_from_slice(&c.to_array());
                 }
                 if let Some(g) = guidance.sds_gradient(&image, &view, false, step) {
                     let d_out: Vec<f32> =
@@ -721,21 +761,81 @@ pub fn reconstruct_texture(
     let out = field.forward(&x);
     // Without a single step of Ψ_c (a zero-step profile) the unseen texels keep their continuation targets.
     let mut unseen = cont_colours.iter();
+    let psi = |k: usize, direct: Vec3| {
+        let o = Vec3::from_slice(&out[3 * k..3 * k + 3]);
+        if residual { (direct + o).clamp(Vec3::ZERO, Vec3::ONE) } else { o }
+    };
     let colours: Vec<(u32, Vec3)> = texels
         .iter()
         .enumerate()
         .map(|(k, &(texel, _, _))| match targets[k] {
             Some(seen) if profile.keep_seen_texels || report.steps == 0 => (texel, seen),
-            Some(_) => (texel, Vec3::from_slice(&out[3 * k..3 * k + 3])),
+            Some(seen) => (texel, psi(k, seen)),
             None => {
                 let target = *unseen.next().expect("one target per unseen texel");
-                (texel, if report.steps == 0 { target } else { Vec3::from_slice(&out[3 * k..3 * k + 3]) })
+                (texel, if report.steps == 0 { target } else { psi(k, target) })
             }
         })
         .collect();
     let albedo = atlas.bake(&colours);
     report.timings.push(("bake", t.elapsed()));
     Ok(TexturedSurface { atlas, albedo, report })
+}
+
+/// A part's garment colours: k-means in √RGB (closer to how different colours look than linear RGB) from the
+/// median and then the farthest colours, at most [`MAX_GARMENT_COLOURS`], each kept only with
+/// [`MIN_GARMENT_SHARE`] of the pixels. Empty for no pixels.
+pub fn garment_palette(colours: &[Vec3]) -> Vec<Vec3> {
+    if colours.is_empty() {
+        return Vec::new();
+    }
+    let step = (colours.len() / 4096).max(1);
+    let points: Vec<Vec3> = colours.iter().step_by(step).map(|c| c.max(Vec3::ZERO).powf(0.5)).collect();
+    let mut sorted = points.clone();
+    let mid = sorted.len() / 2;
+    let median = Vec3::from_array(std::array::from_fn(|c| {
+        sorted.select_nth_unstable_by(mid, |a, b| a[c].total_cmp(&b[c]));
+        sorted[mid][c]
+    }));
+    let mut centres = vec![median];
+    while centres.len() < MAX_GARMENT_COLOURS {
+        let gap = |p: &Vec3| centres.iter().map(|c| c.distance(*p)).fold(f32::INFINITY, f32::min);
+        let far = points.iter().max_by(|a, b| gap(a).total_cmp(&gap(b))).copied().expect("non-empty");
+        if gap(&far) < GARMENT_COLOUR_SPLIT {
+            break;
+        }
+        centres.push(far);
+    }
+    let nearest = |centres: &[Vec3], p: Vec3| {
+        (0..centres.len()).min_by(|&a, &b| centres[a].distance(p).total_cmp(&centres[b].distance(p))).unwrap_or(0)
+    };
+    let mut counts = vec![0usize; centres.len()];
+    for _ in 0..8 {
+        let mut sums = vec![Vec3::ZERO; centres.len()];
+        counts.iter_mut().for_each(|c| *c = 0);
+        for &p in &points {
+            let k = nearest(&centres, p);
+            sums[k] += p;
+            counts[k] += 1;
+        }
+        for k in 0..centres.len() {
+            if counts[k] > 0 {
+                centres[k] = sums[k] / counts[k] as f32;
+            }
+        }
+    }
+    let kept: Vec<Vec3> = (0..centres.len())
+        .filter(|&k| counts[k] as f32 >= MIN_GARMENT_SHARE * points.len() as f32)
+        .map(|k| centres[k])
+        .collect();
+    let kept = if kept.is_empty() { vec![median] } else { kept };
+    kept.into_iter().map(|c| c * c).collect()
+}
+
+/// The palette colour nearest to `c` (√RGB), if the palette has any.
+fn nearest_colour(palette: &[Vec3], c: Vec3) -> Option<Vec3> {
+    let p = c.max(Vec3::ZERO).powf(0.5);
+    palette.iter().copied().min_by(|a, b| a.powf(0.5).distance(p).total_cmp(&b.powf(0.5).distance(p)))
 }
 
 fn is_head(body: &BodyModel, bone: usize) -> bool {
