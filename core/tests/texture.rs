@@ -63,22 +63,6 @@ fn coverage(atlas: &Atlas, triangles: &[[u32; 3]]) -> Coverage {
     c
 }
 
-/// Fraction of the surface area whose stretch (surface area per UV area at the atlas scale) is within the bound.
-fn area_within_stretch(atlas: &Atlas, positions: &[Vec3], triangles: &[[u32; 3]], bound: f32) -> f32 {
-    let metres_per_uv = atlas.size as f32 / atlas.texels_per_metre;
-    let (mut ok, mut all) = (0.0f64, 0.0f64);
-    for (tri, uv) in triangles.iter().zip(&atlas.corner_uv) {
-        let [a, b, c] = tri.map(|v| positions[v as usize]);
-        let area3 = 0.5 * (b - a).cross(c - a).length();
-        let area2 = 0.5 * ((uv[1] - uv[0]) * metres_per_uv).perp_dot((uv[2] - uv[0]) * metres_per_uv).abs();
-        all += area3 as f64;
-        if area3 <= bound * area2 * 1.0001 {
-            ok += area3 as f64;
-        }
-    }
-    (ok / all) as f32
-}
-
 #[test]
 fn the_atlas_of_the_body_and_of_a_marching_tets_torus_has_no_overlap_and_bounded_stretch() {
     for (name, (positions, triangles), min_fill) in
@@ -87,7 +71,7 @@ fn the_atlas_of_the_body_and_of_a_marching_tets_torus_has_no_overlap_and_bounded
         let atlas = build_atlas(&positions, &triangles, 1024);
         let c = coverage(&atlas, &triangles);
         let fill = c.covered as f32 / (1024.0 * 1024.0);
-        let within = area_within_stretch(&atlas, &positions, &triangles, 1.0 / MIN_AXIS_COSINE);
+        let within = atlas.area_within_stretch(&positions, &triangles, 1.0 / MIN_AXIS_COSINE);
         println!(
             "{name}: {} triangles, {} charts, {:.0} texels/m, {:.1}% of the texture covered, {} texels across charts, {} folded, {:.2}% of the area within stretch 2",
             triangles.len(),

@@ -294,9 +294,10 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
                 );
             }
             eprintln!(
-                "  texture: {} charts, {:.0} texels/m, stretch <= {:.2}, {} trusted px ({} excluded by m_occ), {:.0}% of texels seen, {} steps, L_recon {:.4} -> {:.4}, L_CD {:.4} -> {:.4}; {:?}",
+                "  texture: {} charts, {:.0} texels/m, {:.2}% of the area within stretch 2 (worst triangle {:.0}), {} trusted px ({} excluded by m_occ), {:.0}% of texels seen, {} steps, L_recon {:.4} -> {:.4}, L_CD {:.4} -> {:.4}; {:?}",
                 t.charts,
                 t.texels_per_metre,
+                100.0 * t.area_within_stretch,
                 t.worst_stretch,
                 t.recon_pixels,
                 t.occluded_pixels,

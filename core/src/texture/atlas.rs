@@ -353,6 +353,23 @@ impl Atlas {
         out
     }
 
+    /// Share of the surface area whose stretch (surface area per UV area at the atlas's scale) is within `bound`:
+    /// what a viewer sees, where [`Atlas::worst_stretch`] is set by marching tets' sub-millimetre slivers.
+    pub fn area_within_stretch(&self, positions: &[Vec3], triangles: &[[u32; 3]], bound: f32) -> f32 {
+        let metres_per_uv = self.size as f32 / self.texels_per_metre;
+        let (mut within, mut all) = (0.0f64, 0.0f64);
+        for (tri, uv) in triangles.iter().zip(&self.corner_uv) {
+            let [a, b, c] = tri.map(|v| positions[v as usize]);
+            let area3 = 0.5 * (b - a).cross(c - a).length();
+            let area2 = 0.5 * ((uv[1] - uv[0]) * metres_per_uv).perp_dot((uv[2] - uv[0]) * metres_per_uv).abs();
+            all += area3 as f64;
+            if area3 <= bound * area2 * 1.0001 {
+                within += area3 as f64;
+            }
+        }
+        if all > 0.0 { (within / all) as f32 } else { 1.0 }
+    }
+
     /// Largest stretch of any triangle: its UV area per surface area, relative to the atlas's scale, inverted
     /// (1 = no stretch; the projection only shrinks).
     pub fn worst_stretch(&self, positions: &[Vec3], triangles: &[[u32; 3]]) -> f32 {

@@ -259,6 +259,8 @@ pub struct TextureReport {
     pub charts: usize,
     pub texels_per_metre: f32,
     pub worst_stretch: f32,
+    /// Share of the surface area within the atlas's stretch bound (1 / [`super::atlas::MIN_AXIS_COSINE`]).
+    pub area_within_stretch: f32,
     /// Pixels of the input view under the occlusion mask, and those the mask excluded (covered, in the person).
     pub recon_pixels: usize,
     /// The light the photo was de-lit with (None: as it is).
@@ -412,6 +414,7 @@ pub fn reconstruct_texture(
     report.charts = atlas.charts;
     report.texels_per_metre = atlas.texels_per_metre;
     report.worst_stretch = atlas.worst_stretch(bind, triangles);
+    report.area_within_stretch = atlas.area_within_stretch(bind, triangles, 1.0 / super::atlas::MIN_AXIS_COSINE);
     report.timings.push(("atlas", t.elapsed()));
 
     // The input view: which pixels pull (m_occ), their points on M_A and their de-lit colours.
