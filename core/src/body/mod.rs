@@ -238,6 +238,12 @@ impl BodyModel {
             .collect()
     }
 
+    /// Whether a bone moves the head (the head itself, its top and the eyes), by its Mixamo name.
+    pub fn is_head_bone(name: &str) -> bool {
+        let name = name.trim_start_matches("mixamorig:");
+        name == "Head" || name.starts_with("HeadTop") || name.contains("Eye")
+    }
+
     /// The bone that moves a model vertex most (its largest skin weight): how body parts are told apart.
     pub fn dominant_bone(&self, vertex: usize) -> usize {
         let (joints, weights) = (self.skin_joints[vertex], self.skin_weights[vertex]);

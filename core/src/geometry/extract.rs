@@ -104,20 +104,32 @@ fn taubin_smooth(positions: &mut [Vec3], triangles: &[[u32; 3]], passes: usize) 
     let mut count = vec![0u32; positions.len()];
     for _ in 0..passes {
         for factor in [LAMBDA, MU] {
-            sum.iter_mut().for_each(|s| *s = Vec3::ZERO);
-            count.iter_mut().for_each(|c| *c = 0);
-            for &[a, b] in &edges {
-                let (a, b) = (a as usize, b as usize);
-                sum[a] += positions[b];
-                sum[b] += positions[a];
-                count[a] += 1;
-                count[b] += 1;
-            }
-            for (v, p) in positions.iter_mut().enumerate() {
-                if count[v] > 0 {
-                    *p += factor * (sum[v] / count[v] as f32 - *p);
-                }
-            }
+            move_towards_neighbours(positions, &edges, &mut sum, &mut count, |_| factor);
+        }
+    }
+}
+
+/// One umbrella step: each vertex moves `step(v)` of the way to the mean of its edge neighbours (`sum` and
+/// `count` are scratch space of the positions' length).
+fn move_towards_neighbours(
+    positions: &mut [Vec3],
+    edges: &[[u32; 2]],
+    sum: &mut [Vec3],
+    count: &mut [u32],
+    step: impl Fn(usize) -> f32,
+) {
+    sum.iter_mut().for_each(|s| *s = Vec3::ZERO);
+    count.iter_mut().for_each(|c| *c = 0);
+    for &[a, b] in edges {
+        let (a, b) = (a as usize, b as usize);
+        sum[a] += positions[b];
+        sum[b] += positions[a];
+        count[a] += 1;
+        count[b] += 1;
+    }
+    for (v, p) in positions.iter_mut().enumerate() {
+        if count[v] > 0 {
+            *p += step(v) * (sum[v] / count[v] as f32 - *p);
         }
     }
 }
@@ -167,20 +179,7 @@ pub fn face_from_body(
     let mut count = vec![0u32; positions.len()];
     for _ in 0..FACE_RELAX_PASSES {
         project(positions);
-        sum.iter_mut().for_each(|s| *s = Vec3::ZERO);
-        count.iter_mut().for_each(|c| *c = 0);
-        for &[a, b] in &edges {
-            let (a, b) = (a as usize, b as usize);
-            sum[a] += positions[b];
-            sum[b] += positions[a];
-            count[a] += 1;
-            count[b] += 1;
-        }
-        for (v, p) in positions.iter_mut().enumerate() {
-            if weight[v] > 0.0 && count[v] > 0 {
-                *p += 0.5 * weight[v] * (sum[v] / count[v] as f32 - *p);
-            }
-        }
+        move_towards_neighbours(positions, &edges, &mut sum, &mut count, |v| 0.5 * weight[v]);
     }
     project(positions);
     Ok(weight.iter().filter(|&&w| w > 0.0).count())

@@ -173,8 +173,7 @@ pub fn face_weights(body: &BodyModel) -> Vec<f32> {
     let ramp = |x: f32| (x / FACE_BLEND).clamp(0.0, 1.0);
     (0..n)
         .map(|v| {
-            let bone = body.bones[body.dominant_bone(v)].name.trim_start_matches("mixamorig:");
-            if !(bone == "Head" || bone.starts_with("HeadTop") || bone.contains("Eye")) {
+            if !BodyModel::is_head_bone(&body.bones[body.dominant_bone(v)].name) {
                 return 0.0;
             }
             let p = rest[v];

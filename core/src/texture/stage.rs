@@ -842,8 +842,7 @@ fn nearest_colour(palette: &[Vec3], c: Vec3) -> Option<Vec3> {
 }
 
 fn is_head(body: &BodyModel, bone: usize) -> bool {
-    let name = body.bones[bone].name.trim_start_matches("mixamorig:");
-    name == "Head" || name.starts_with("HeadTop") || name.contains("Eye")
+    BodyModel::is_head_bone(&body.bones[bone].name)
 }
 
 /// What the rig gives each vertex of the clothed surface: its A-pose position, skin and the body vertex it took
