@@ -54,8 +54,9 @@ fn main() {
             let r = &g.report;
             let [fwd, train] = r.field_points;
             println!(
-                "  geometry: {} + {} steps, {:.1} steps/s; field {:.1} s ({:.2} M points forward: {:.2} Mpt/s), MT {:.1} s, \
+                "  geometry ({}): {} + {} steps, {:.1} steps/s; field {:.1} s ({:.2} M points forward: {:.2} Mpt/s), MT {:.1} s, \
                  render + losses {:.1} s, backward + Adam {:.1} s ({:.2} M points trained); grid {} tets, fine {} tets; {} triangles{}",
+                r.backend,
                 r.steps_coarse,
                 r.steps_fine,
                 r.steps_per_second(),

@@ -21,6 +21,8 @@ pub struct DemoOptions {
     pub resolution: Option<(u32, u32)>,
     /// The geometry stage's profile; None writes the body-prior avatar.
     pub geometry: Option<lifelike_core::geometry::GeometryProfile>,
+    /// Where the geometry stage's steps run.
+    pub backend: lifelike_core::geometry::backend::BackendChoice,
 }
 
 impl Default for DemoOptions {
@@ -33,6 +35,7 @@ impl Default for DemoOptions {
             render_size: 512,
             resolution: None,
             geometry: Some(lifelike_core::geometry::GeometryProfile::booth()),
+            backend: Default::default(),
         }
     }
 }
@@ -88,7 +91,11 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, String> {
         avatar_name: format!("lifelike-avatar-{}", options.seed),
         texture_size: options.texture_size,
         render_size: options.render_size,
-        stages: lifelike_core::pipeline::StageOptions { geometry: options.geometry.clone(), ..Default::default() },
+        stages: lifelike_core::pipeline::StageOptions {
+            geometry: options.geometry.clone(),
+            backend: options.backend,
+            ..Default::default()
+        },
     };
     let mut session = Session { body: &body, models: &models, options: &session_options };
     let mut report = session.run(&mut booth, calibration)?;

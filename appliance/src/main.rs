@@ -102,10 +102,17 @@ fn parse_demo(args: &[String]) -> Result<DemoOptions, String> {
             "--texture-size" => options.texture_size = number(flag, it.next())?.clamp(16, 8192) as u32,
             "--render-size" => options.render_size = number(flag, it.next())?.clamp(16, 4096) as u32,
             "--geometry" => options.geometry = geometry_profile(it.next())?,
+            "--backend" => options.backend = backend_choice(it.next())?,
             other => return Err(format!("unknown option {other}\n{USAGE}")),
         }
     }
     Ok(options)
+}
+
+fn backend_choice(value: Option<&String>) -> Result<lifelike_core::geometry::backend::BackendChoice, String> {
+    let v = value.ok_or_else(|| format!("--backend needs a value\n{USAGE}"))?;
+    lifelike_core::geometry::backend::BackendChoice::named(v)
+        .ok_or_else(|| format!("--backend {v}: expected auto, cpu or wgpu"))
 }
 
 fn geometry_profile(value: Option<&String>) -> Result<Option<lifelike_core::geometry::GeometryProfile>, String> {
@@ -125,7 +132,9 @@ const DEMO_HELP: &str = "lifelike demo: a simulated booth session on embedded de
   --camera webcam|oak       1280x720 webcam or 1920x1080 OAK-D-like camera with depth (default webcam)
   --texture-size N          avatar texture size in pixels
   --render-size N           turntable render size in pixels
-  --geometry booth|paper|ci|off   the geometry stage's profile (off: the fitted body)";
+  --geometry booth|paper|ci|off   the geometry stage's profile (off: the fitted body)
+  --backend auto|cpu|wgpu   where the geometry stage's steps run (auto: a hardware GPU if present, never a
+                            software adapter; default auto)";
 
 const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photographed in the simulated booth, scored)
 
@@ -135,6 +144,7 @@ const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photograp
   --camera webcam|oak       the booth camera (default webcam)
   --out DIR                 the run folder (default out/eval/SET-PROFILE)
   --geometry booth|paper|ci|off   the geometry stage's profile
+  --backend auto|cpu|wgpu         where the geometry stage's steps run (default auto: a hardware GPU, else cpu)
   --no-depth, --no-thickness      switch a signal of the geometry stage off
   --gap                           switch the prior's gap hull on
   --no-hanging                    switch the prior's hanging garment (skirt, dress, long coat) off
@@ -172,6 +182,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         texture: None,
         lighting: LightingChoice::Known,
         diffusion: None,
+        backend: Default::default(),
     };
     let mut geometry: Option<String> = None;
     let mut no_face = false;
@@ -221,6 +232,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
             "--no-face" => no_face = true,
             "--texture" => texture = Some(value()?),
             "--diffusion" => options.diffusion = Some(value()?.into()),
+            "--backend" => options.backend = backend_choice(Some(&value()?))?,
             "--light" => {
                 options.lighting = match value()?.as_str() {
                     "known" => LightingChoice::Known,

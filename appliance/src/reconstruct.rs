@@ -15,6 +15,7 @@ use lifelike_core::export::Format;
 use lifelike_core::export::glb::Rights;
 use lifelike_core::export::vrm::VrmLicence;
 use lifelike_core::geometry::GeometryProfile;
+use lifelike_core::geometry::backend::BackendChoice;
 use lifelike_core::guidance::bundle::{DiffusionBundle, ParserBundle, VqaBundle, describe_image};
 use lifelike_core::guidance::prompt::SUBJECT_TOKEN;
 use lifelike_core::guidance::sds::{Sds, SdsConfig};
@@ -71,6 +72,8 @@ pub struct ReconstructOptions {
     pub format: Format,
     /// Model bundles for TeCH's text guidance and score distillation (none by default).
     pub guidance: GuidanceBundles,
+    /// Where the geometry stage's steps run.
+    pub backend: BackendChoice,
 }
 
 /// Bundle folders (see `lifelike_core::guidance::bundle`): a diffusion model switches L_SDS on in the stages whose
@@ -303,6 +306,7 @@ pub fn run(photo: &Path, out: &Path, texture_size: u32, geometry: Option<&Geomet
             intake: IntakeConfig::default(),
             format: Format::Glb,
             guidance: GuidanceBundles::default(),
+            backend: BackendChoice::Auto,
         },
     )
 }
@@ -384,7 +388,7 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
             Some(Sds::new(diffusion, SdsConfig::paper(prompt)))
         }
     };
-    let stages = StageOptions { geometry: options.geometry.clone(), ..Default::default() };
+    let stages = StageOptions { geometry: options.geometry.clone(), backend: options.backend, ..Default::default() };
     let result = match sds.as_mut() {
         Some(sds) => reconstruct_guided(&models, &body, &input, &stages, sds),
         None => reconstruct(&models, &body, &input, &stages),
@@ -694,6 +698,7 @@ pub fn help() -> String {
   --out AVATAR.glb                where the avatar goes (not the photo itself; its folder must be writable)
   --texture-size N                avatar texture size, {}-{} pixels (default 1024)
   --geometry booth|paper|ci|off   the geometry stage's profile (default booth; off: the fitted body)
+  --backend auto|cpu|wgpu         where the geometry stage's steps run (default auto: a hardware GPU, else cpu)
   --format glb|vrm|both           glTF binary (default), VRM 1.0, or both (the VRM beside --out, as .vrm)
   --min-height M, --max-height M  fitted heights accepted, metres, each within {}-{} (default {}-{})
   --diffusion DIR                 a diffusion model bundle: TeCH's score distillation in the stages that weight it
@@ -729,6 +734,7 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
         intake: IntakeConfig::default(),
         format: Format::Glb,
         guidance: GuidanceBundles::default(),
+        backend: BackendChoice::Auto,
     };
     let mut it = args.iter();
     while let Some(arg) = it.next() {
@@ -769,6 +775,11 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
                             .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off"))?,
                     ),
                 }
+            }
+            Some(flag @ "--backend") => {
+                let v = text_value(flag, it.next())?;
+                options.backend =
+                    BackendChoice::named(v).ok_or_else(|| format!("--backend {v}: expected auto, cpu or wgpu"))?;
             }
             Some(flag @ ("--diffusion" | "--parser" | "--vqa")) => {
                 let dir = PathBuf::from(it.next().ok_or_else(|| format!("{flag} needs a bundle folder"))?);

@@ -61,9 +61,10 @@ impl std::fmt::Display for SessionReport {
                 let optimise: f64 = r.timings.iter().map(|t| t.1.as_secs_f64()).sum();
                 writeln!(
                     f,
-                    "geometry stage ({} profile, guidance {}): {} + {} steps ({:.1}/s) on {} tets ({} after subdivision), {} triangles, {:.1} s{}",
+                    "geometry stage ({} profile, guidance {}, on {}): {} + {} steps ({:.1}/s) on {} tets ({} after subdivision), {} triangles, {:.1} s{}",
                     r.profile,
                     r.guidance,
+                    r.backend,
                     r.steps_coarse,
                     r.steps_fine,
                     r.steps_per_second(),

@@ -6,7 +6,8 @@ use crate::avatar::Avatar;
 use crate::body::BodyModel;
 use crate::body_prior::{BodyPrior, BodyPriorInput, reconstruct as reconstruct_body_prior};
 use crate::error::Result;
-use crate::geometry::{ClothedGeometry, GeometryInput, GeometryProfile, Signals, extract, reconstruct_geometry_guided};
+use crate::geometry::backend::{Backend, BackendChoice};
+use crate::geometry::{ClothedGeometry, GeometryInput, GeometryProfile, Signals, extract, reconstruct_geometry_on};
 use crate::guidance::{Guidance, NoGuidance};
 use crate::image::LinearImage;
 use crate::person::PersonModels;
@@ -53,6 +54,8 @@ pub struct StageOptions {
     pub texture: Option<TextureProfile>,
     /// Where the light to de-light the photo with comes from.
     pub lighting: Lighting,
+    /// Where the geometry stage's steps run.
+    pub backend: BackendChoice,
 }
 
 impl Default for StageOptions {
@@ -62,6 +65,7 @@ impl Default for StageOptions {
             signals: Signals::default(),
             texture: Some(TextureProfile::booth()),
             lighting: Lighting::Estimated,
+            backend: BackendChoice::Auto,
         }
     }
 }
@@ -99,6 +103,8 @@ pub fn reconstruct_guided(
             timings,
         });
     };
+    // An asked-for device that cannot be opened is the caller's error, not a reason for the body prior.
+    let backend = Backend::open(options.backend)?;
     let t = Instant::now();
     let geometry_input = GeometryInput {
         body,
@@ -109,7 +115,7 @@ pub fn reconstruct_guided(
         normal_cue: None,
         signals: options.signals,
     };
-    let outcome = reconstruct_geometry_guided(&geometry_input, profile, &mut *guidance).and_then(|g| {
+    let outcome = reconstruct_geometry_on(&geometry_input, profile, &mut *guidance, &backend).and_then(|g| {
         timings.push(("geometry stage", t.elapsed()));
         let t = Instant::now();
         let avatar = extract::clothed_avatar(

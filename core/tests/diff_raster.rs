@@ -869,3 +869,45 @@ fn wgpu_antialias_matches_the_cpu() {
     assert!(worst_color <= 1e-4, "colour gradients differ by {worst_color} relative");
     assert!(worst_pos <= 1e-4, "position gradients differ by {worst_pos} relative");
 }
+
+#[test]
+fn wgpu_frames_reuse_their_buffers_and_a_reused_buffer_gives_the_same_result() {
+    use lifelike_core::field::gpu::GpuContext;
+    use lifelike_core::render::diff_gpu::GpuRasterizer;
+    let ctx = GpuContext::new().unwrap_or_else(|e| panic!("the wgpu rasterizer test needs a GPU adapter: {e}"));
+    let gpu = GpuRasterizer::new(&ctx);
+    let (v, f) = body();
+    let camera = Camera::look_at(Vec3::new(0.4, 1.0, 2.6), Vec3::new(0.0, 0.9, 0.0), Vec3::Y, 160, 192, 40.0);
+    // One optimisation step's device work: rasterize, read back, antialias the coverage, its backward.
+    let step = |v: &[Vec3], f: &[[u32; 3]]| {
+        let g = gpu.rasterize(&camera, v, f).unwrap();
+        let raster = g.read();
+        let p: Vec<V3<f32>> = diff::to_arrays(v);
+        let cover = Frame::new(&camera, &p, f, &raster).unwrap().coverage();
+        let aa = g.antialias(&gpu.topology(&Topology::new(f)), &cover, 1).unwrap();
+        let image = aa.read();
+        let grad: Vec<f32> = image.iter().map(|c| c - 0.5).collect();
+        let (_, d_positions) = aa.backward(&grad).unwrap();
+        (raster.triangle, image, d_positions)
+    };
+    let first = step(&v, &f);
+    let created = ctx.buffers_created();
+    let again = step(&v, &f);
+    assert_eq!(ctx.buffers_created(), created, "a second step of the same size allocated buffers");
+    // A smaller mesh (half the triangles, moved) takes the same, larger buffers; the first mesh after it must not
+    // see what it left in them.
+    let moved: Vec<Vec3> = v.iter().map(|p| *p + Vec3::new(0.05, -0.02, 0.0)).collect();
+    let half = &f[..f.len() / 2];
+    let other = step(&moved, half);
+    assert_eq!(ctx.buffers_created(), created, "a smaller mesh allocated buffers");
+    let after = step(&v, &f);
+    assert_ne!(other.1, first.1);
+    for run in [&again, &after] {
+        assert_eq!(run.0, first.0, "triangle ids differ on reused buffers");
+        assert_eq!(run.1, first.1, "antialiased coverage differs on reused buffers");
+        // The position gradients are scattered with a float add in a varying order: equal to rounding.
+        let worst = worst_relative(&run.2.concat(), &first.2.concat());
+        assert!(worst <= 1e-4, "position gradients differ by {worst} relative on reused buffers");
+    }
+    assert!(first.2.iter().any(|g| g.iter().any(|&x| x != 0.0)), "no silhouette gradient");
+}

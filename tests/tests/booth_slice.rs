@@ -36,6 +36,7 @@ fn booth_sessions_meet_the_mask_and_fit_limits() {
             resolution: None,
             // These sessions check the mask and the fit; the geometry stage has its own tests.
             geometry: None,
+            backend: Default::default(),
         };
         let report = run(&options).expect("session runs");
         let s = &report.score;

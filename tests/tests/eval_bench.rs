@@ -30,6 +30,7 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
         texture: lifelike_core::texture::TextureProfile::named("ci"),
         lighting: lifelike_appliance::eval::LightingChoice::Known,
         diffusion: None,
+        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
     };
     let run = run(&options).expect("the bench runs");
     println!("{}", run.table);
@@ -119,6 +120,7 @@ fn with_a_diffusion_bundle_the_bench_reports_its_sds_steps_and_the_person_mask()
         texture: lifelike_core::texture::TextureProfile::named("ci"),
         lighting: lifelike_appliance::eval::LightingChoice::Known,
         diffusion: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/fixtures/diffusion")),
+        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
     };
     let run = run(&options).expect("the bench runs with the bundle");
     let subject = &run.subjects[0];

@@ -55,6 +55,7 @@ fn run(booth: &mut SimulatedBooth, geometry: Option<GeometryProfile>) -> Reconst
             signals: Signals::default(),
             texture: TextureProfile::named("ci"),
             lighting: Lighting::Estimated,
+            backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
         },
     )
     .unwrap()
@@ -293,6 +294,7 @@ fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, Strin
             signals: Signals::default(),
             texture: TextureProfile::named("ci"),
             lighting: Lighting::Estimated,
+            backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
         },
     )
     .map_err(|e| e.to_string())
@@ -433,4 +435,55 @@ fn the_face_is_taken_from_the_fitted_body_and_what_stands_off_it_stays() {
         }
     }
     assert!(moved >= full.len() && moved < 3 * full.len(), "{moved} moved");
+}
+
+#[test]
+fn a_few_steps_on_wgpu_agree_with_the_cpu() {
+    use lifelike_core::geometry::backend::{Backend, BackendChoice};
+    use lifelike_core::geometry::reconstruct_geometry_on;
+    use lifelike_core::guidance::NoGuidance;
+    let (b, prior_run) = fitted_guest(101);
+    let input = input_of(&b, &prior_run);
+    // Coarse steps, the subdivision (the device's batch grows with the fine grid) and fine steps.
+    let profile = GeometryProfile { t_coarse: 4, t_fine: 2, ..GeometryProfile::ci() };
+    let gpu = Backend::open(BackendChoice::Wgpu)
+        .unwrap_or_else(|e| panic!("the wgpu stage test needs an adapter (lavapipe: `cargo xtask setup`): {e}"));
+    assert!(matches!(Backend::open(BackendChoice::Cpu), Ok(Backend::Cpu)));
+    let on_cpu = reconstruct_geometry_on(&input, &profile, &mut NoGuidance, &Backend::Cpu).unwrap();
+    let on_gpu = reconstruct_geometry_on(&input, &profile, &mut NoGuidance, &gpu).unwrap();
+    let (c, g) = (&on_cpu.report, &on_gpu.report);
+    assert!(g.backend.starts_with("wgpu: "), "{}", g.backend);
+    assert_eq!((g.steps_coarse, g.steps_fine), (4, 2));
+    assert_eq!(g.fine_grid_tets, c.fine_grid_tets, "the same surface tets were subdivided");
+    // Step 0 renders the same mesh (Ψ_g starts at zero): only the shader's rounding at pixel centres on an edge
+    // differs, a few of the ~60k outline-weighted pixels.
+    let rel = |a: f32, b: f32| (a - b).abs() / a.abs().max(1e-12);
+    assert!(rel(c.start.l_sil, g.start.l_sil) < 1e-3, "L_sil at step 0: cpu {} wgpu {}", c.start.l_sil, g.start.l_sil);
+    assert_eq!(c.start.l_lap, g.start.l_lap, "the mesh terms run on the CPU in both");
+    // After six Adam steps: the device sums hash-table gradients in a varying order, and Adam's first steps move a
+    // parameter by about its learning rate whatever its gradient's size, so entries whose gradient is rounding
+    // noise step either way; on lavapipe the two runs end 2e-4 mm apart, 1e-6 apart in L_sil.
+    assert!(rel(c.end.l_sil, g.end.l_sil) < 0.02, "L_sil at the end: cpu {} wgpu {}", c.end.l_sil, g.end.l_sil);
+    let apart_mm = |a: &lifelike_core::geometry::ClothedGeometry, b: &lifelike_core::geometry::ClothedGeometry| {
+        let a = Surface::new("a", &a.positions, &a.triangles).unwrap();
+        let b = Surface::new("b", &b.positions, &b.triangles).unwrap();
+        1000.0 * surface_distances(&a, &b, MIN_SAMPLES, 1).unwrap().chamfer
+    };
+    let unmoved = GeometryProfile { t_coarse: 0, t_fine: 0, ..GeometryProfile::ci() };
+    let start = reconstruct_geometry_on(&input, &unmoved, &mut NoGuidance, &Backend::Cpu).unwrap();
+    let (between, moved) = (apart_mm(&on_cpu, &on_gpu), apart_mm(&on_cpu, &start));
+    println!(
+        "cpu vs wgpu after 4 + 2 steps: L_sil {:.6e} / {:.6e}, mask IoU {:.4} / {:.4}, surfaces {between:.5} mm apart \
+         (the CPU's {moved:.3} mm from the unoptimised coarse surface); {:.2} / {:.2} steps/s on {} / {}",
+        c.end.l_sil,
+        g.end.l_sil,
+        c.end.mask_iou,
+        g.end.mask_iou,
+        c.steps_per_second(),
+        g.steps_per_second(),
+        c.backend,
+        g.backend
+    );
+    // A tenth of a millimetre: 1/70 of the ci grid's cell, far below what the eval resolves.
+    assert!(between < 0.1, "the two backends' surfaces are {between:.3} mm apart");
 }

@@ -67,6 +67,7 @@ fn options() -> ReconstructOptions {
         intake: IntakeConfig::default(),
         format: lifelike_core::export::Format::Glb,
         guidance: Default::default(),
+        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
     }
 }
 

@@ -11,6 +11,7 @@ use lifelike_core::baseline::visual_hull;
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::BodyPriorInput;
 use lifelike_core::frame::FrameSource;
+use lifelike_core::geometry::backend::BackendChoice;
 use lifelike_core::geometry::{GeometryProfile, Signals};
 use lifelike_core::guidance::Guidance;
 use lifelike_core::guidance::bundle::DiffusionBundle;
@@ -71,6 +72,8 @@ pub struct EvalOptions {
     /// A diffusion model bundle: TeCH's score distillation (prompt "a sks person") in the stages whose profile
     /// weights it; its steps and time per step are reported per subject.
     pub diffusion: Option<PathBuf>,
+    /// Where the geometry stage's steps run.
+    pub backend: BackendChoice,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -225,6 +228,7 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
                 LightingChoice::Estimated => Lighting::Estimated,
                 LightingChoice::AsIs => Lighting::AsIs,
             },
+            backend: options.backend,
         };
         let sds_before = sds.as_ref().map_or(0, |g| g.step_times.len());
         let run = match sds.as_mut() {
@@ -259,7 +263,8 @@ pub fn run(options: &EvalOptions) -> Result<EvalRun, String> {
         if let Some(g) = &run.clothed {
             let r = &g.report;
             eprintln!(
-                "  grid {} verts / {} tets (fine {}), steps {}+{} ({:.1}/s: field {:.1} s, MT {:.1} s, render+losses {:.1} s, backward {:.1} s), {} triangles, {} gap px; L_sil {:.4} -> {:.4}, L_depth {:.5} -> {:.5}, IoU {:.3} -> {:.3}; {:?}",
+                "  {}: grid {} verts / {} tets (fine {}), steps {}+{} ({:.1}/s: field {:.1} s, MT {:.1} s, render+losses {:.1} s, backward {:.1} s), {} triangles, {} gap px; L_sil {:.4} -> {:.4}, L_depth {:.5} -> {:.5}, IoU {:.3} -> {:.3}; {:?}",
+                r.backend,
                 r.grid_vertices,
                 r.grid_tets,
                 r.fine_grid_tets,

@@ -9,7 +9,8 @@ use super::adam::Adam;
 use super::network::{Field, FieldGrads};
 use crate::{Error, Result};
 use std::future::Future;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll, Wake};
 
 const COMMON: &str = include_str!("../../../shaders/field_common.wgsl");
@@ -18,6 +19,8 @@ const MLP: &str = include_str!("../../../shaders/mlp.wgsl");
 const ADAM: &str = include_str!("../../../shaders/adam.wgsl");
 
 const WORKGROUP: u32 = 64;
+/// Readback buffers kept between reads.
+const STAGING_KEPT: usize = 8;
 /// Points per partial sum of the MLP weight gradient: the CPU block, so both backends add in the same order.
 const GRAD_CHUNK: u32 = super::CPU_BLOCK as u32;
 
@@ -45,6 +48,10 @@ pub struct GpuContext {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
+    /// Buffers created so far (a step loop that reuses its buffers keeps this still).
+    created: AtomicUsize,
+    /// Readback buffers, kept for the next read.
+    staging: Mutex<Vec<wgpu::Buffer>>,
 }
 
 impl GpuContext {
@@ -80,11 +87,21 @@ impl GpuContext {
             ..Default::default()
         }))
         .map_err(|e| Error::Invalid(format!("GPU adapter {}: cannot open a device: {e}", info.name)))?;
-        Ok(GpuContext { device, queue, info })
+        Ok(GpuContext { device, queue, info, created: AtomicUsize::new(0), staging: Mutex::new(Vec::new()) })
     }
 
     pub fn adapter_name(&self) -> String {
         format!("{} ({:?}, {:?})", self.info.name, self.info.device_type, self.info.backend)
+    }
+
+    /// A software rasterizer posing as a GPU (Mesa's lavapipe): correct, and slower than the CPU path.
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// How many buffers this context has created.
+    pub fn buffers_created(&self) -> usize {
+        self.created.load(Ordering::Relaxed)
     }
 
     /// Waits until all submitted work is done.
@@ -145,6 +162,7 @@ impl GpuContext {
     }
 
     pub(crate) fn buffer(&self, label: &str, bytes: usize, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        self.created.fetch_add(1, Ordering::Relaxed);
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             // Bindings may not be empty; round up to whole u32 words.
@@ -164,20 +182,34 @@ impl GpuContext {
             return Vec::new();
         }
         let bytes = (floats * 4) as u64;
-        let staging = self.buffer("readback", floats * 4, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let kept = {
+            let mut free = self.staging.lock().expect("staging pool");
+            let best = free.iter().enumerate().filter(|(_, b)| b.size() >= bytes).min_by_key(|(_, b)| b.size());
+            best.map(|(i, _)| i).map(|i| free.swap_remove(i))
+        };
+        let staging = kept.unwrap_or_else(|| {
+            self.buffer("readback", floats * 4, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST)
+        });
         let mut enc = self.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
         self.queue.submit([enc.finish()]);
         let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+        staging.map_async(wgpu::MapMode::Read, ..bytes, move |r| {
             let _ = tx.send(r);
         });
         self.wait();
         rx.recv().expect("map callback").expect("GPU readback");
-        let view = staging.get_mapped_range(..).expect("mapped range");
+        let view = staging.get_mapped_range(..bytes).expect("mapped range");
         let out = view.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
         drop(view);
         staging.unmap();
+        let mut free = self.staging.lock().expect("staging pool");
+        free.push(staging);
+        if free.len() > STAGING_KEPT {
+            // The smallest goes: the largest serves every read.
+            let smallest = (0..free.len()).min_by_key(|&i| free[i].size()).expect("not empty");
+            free.swap_remove(smallest);
+        }
         out
     }
 
@@ -459,6 +491,10 @@ impl<'a> GpuField<'a> {
             (&self.adam_pipeline, &groups[1].bind, groups[1].len as u32),
         ]);
         adam.step += 1;
+    }
+
+    pub fn outputs(&self) -> usize {
+        self.field.outputs()
     }
 
     pub fn read_outputs(&self) -> Vec<f32> {

@@ -15,6 +15,7 @@
 //!   steps, and where no signal reaches (the back, between the legs) the prior holds. The `paper` profile fits
 //!   Ψ_g itself with L_init (to the prior rather than to M_shell: without SDS nothing would carve the shell).
 
+pub mod backend;
 pub mod extract;
 pub mod losses;
 pub mod prior;
@@ -28,14 +29,16 @@ use crate::dmtet::{
     outer_shell, shell_grid, subdivide_surface_tets,
 };
 use crate::error::{Error, Result};
-use crate::field::{Adam, Field, FieldConfig, HashGridConfig, MlpConfig, Tape};
+use crate::field::{Adam, Field, FieldConfig, HashGridConfig, MlpConfig};
 use crate::fit::FitResult;
 use crate::frame::DepthImage;
 use crate::guidance::{CameraSampler, Guidance, NoGuidance};
 use crate::matte::{PersonMask, distance_to};
 use crate::render::diff::{self, Frame, Topology, V3};
+use crate::render::diff_gpu::GpuRasterizer;
 use crate::render::raster::NO_TRIANGLE;
 use crate::topology::EdgeTable;
+use backend::{Backend, Psi};
 use glam::Vec3;
 use losses::{l_depth, l_lap, l_norm, l_sil, lambda_norm};
 use std::time::{Duration, Instant};
@@ -239,6 +242,8 @@ pub struct LossTerms {
 pub struct GeometryReport {
     pub profile: String,
     pub guidance: String,
+    /// Where the steps ran ([`Backend::name`]).
+    pub backend: String,
     pub grid_vertices: usize,
     pub grid_tets: usize,
     pub fine_grid_tets: usize,
@@ -417,7 +422,7 @@ struct Evaluated {
     raw: Vec<f32>,
 }
 
-fn evaluate(field: &Field<f32>, state: &GridState, form: SdfForm) -> Evaluated {
+fn evaluate(field: &mut Psi, state: &GridState, form: SdfForm) -> Evaluated {
     let n = state.grid.vertices.len();
     let raw = field.forward(&state.x_active);
     let no = field.outputs();
@@ -440,14 +445,7 @@ fn evaluate(field: &Field<f32>, state: &GridState, form: SdfForm) -> Evaluated {
 
 /// Re-evaluates Ψ_g only at the band vertices (indices into `state.active`), keeping `ev` elsewhere: between full
 /// evaluations the surface moves far less than the band, so vertices outside it keep their sign.
-fn evaluate_band(
-    field: &Field<f32>,
-    state: &GridState,
-    form: SdfForm,
-    ev: &mut Evaluated,
-    band: &[u32],
-    x_band: &[f32],
-) {
+fn evaluate_band(field: &mut Psi, state: &GridState, form: SdfForm, ev: &mut Evaluated, band: &[u32], x_band: &[f32]) {
     let raw = field.forward(x_band);
     let no = field.outputs();
     for (j, &k) in band.iter().enumerate() {
@@ -489,9 +487,14 @@ fn step_losses(
     signals: Signals,
     want_grad: bool,
     sds: Option<(&mut dyn Guidance, &mut CameraSampler)>,
+    gpu: Option<&GpuRasterizer>,
 ) -> Result<StepLosses> {
     let metres: Vec<Vec3> = positions_u.iter().map(|&u| frame_unit.to_metres(u)).collect();
-    let raster = diff::rasterize(&view.camera, &metres, triangles)?;
+    let gpu_frame = gpu.map(|r| r.rasterize(&view.camera, &metres, triangles)).transpose()?;
+    let raster = match &gpu_frame {
+        Some(f) => f.read(),
+        None => diff::rasterize(&view.camera, &metres, triangles)?,
+    };
     let arrays: Vec<V3<f32>> = diff::to_arrays(&metres);
     let frame = Frame::new(&view.camera, &arrays, triangles, &raster)?;
     let table = EdgeTable::of(triangles);
@@ -513,13 +516,24 @@ fn step_losses(
         .fold((0u32, 0u32), |(i, u), (&a, &b)| (i + (a && b) as u32, u + (a || b) as u32));
     terms.mask_iou = inter as f32 / union.max(1) as f32;
     if signals.mask {
-        let (aa, pairs) = frame.antialias(&topology, &coverage, 1)?;
-        let (value, d_aa) = l_sil(&aa, &view.mask, &view.d_out, &view.d_in, profile.lambda_edge);
-        terms.l_sil = value;
-        if want_grad {
-            let scaled: Vec<f32> = d_aa.iter().map(|g| g * profile.lambda_sil).collect();
-            let (_, g) = frame.antialias_backward(&pairs, &coverage, 1, &scaled)?;
-            add(&mut d_metres, &g, 1.0);
+        let scaled = |d_aa: Vec<f32>| -> Vec<f32> { d_aa.iter().map(|g| g * profile.lambda_sil).collect() };
+        if let (Some(r), Some(gf)) = (gpu, &gpu_frame) {
+            let topology = r.topology(&topology);
+            let aa = gf.antialias(&topology, &coverage, 1)?;
+            let (value, d_aa) = l_sil(&aa.read(), &view.mask, &view.d_out, &view.d_in, profile.lambda_edge);
+            terms.l_sil = value;
+            if want_grad {
+                let (_, g) = aa.backward(&scaled(d_aa))?;
+                add(&mut d_metres, &g, 1.0);
+            }
+        } else {
+            let (aa, pairs) = frame.antialias(&topology, &coverage, 1)?;
+            let (value, d_aa) = l_sil(&aa, &view.mask, &view.d_out, &view.d_in, profile.lambda_edge);
+            terms.l_sil = value;
+            if want_grad {
+                let (_, g) = frame.antialias_backward(&pairs, &coverage, 1, &scaled(d_aa))?;
+                add(&mut d_metres, &g, 1.0);
+            }
         }
     }
     if let Some(sensor) = &view.depth {
@@ -595,14 +609,31 @@ pub fn reconstruct_geometry(input: &GeometryInput, profile: &GeometryProfile) ->
     reconstruct_geometry_guided(input, profile, &mut NoGuidance)
 }
 
+/// [`reconstruct_geometry`] with a guidance for L_SDS, on the CPU.
 pub fn reconstruct_geometry_guided(
     input: &GeometryInput,
     profile: &GeometryProfile,
     guidance: &mut dyn Guidance,
 ) -> Result<ClothedGeometry> {
+    reconstruct_geometry_on(input, profile, guidance, &Backend::Cpu)
+}
+
+/// The stage on `backend` ([`backend`]: Ψ_g and the rasterizer on the device, the rest on the CPU).
+pub fn reconstruct_geometry_on(
+    input: &GeometryInput,
+    profile: &GeometryProfile,
+    guidance: &mut dyn Guidance,
+    backend: &Backend,
+) -> Result<ClothedGeometry> {
     let started = Instant::now();
-    let mut report =
-        GeometryReport { profile: profile.name.into(), guidance: guidance.name().into(), ..Default::default() };
+    let mut report = GeometryReport {
+        profile: profile.name.into(),
+        guidance: guidance.name().into(),
+        backend: backend.name(),
+        ..Default::default()
+    };
+    let rasterizer = backend.gpu().map(GpuRasterizer::new);
+    let gpu = rasterizer.as_ref();
     let body = input.body;
     let nb = body.body_vertex_count;
     if input.fit.posed_vertices.len() < nb || input.fit.posed_vertices[..nb].iter().any(|p| !p.is_finite()) {
@@ -666,7 +697,6 @@ pub fn reconstruct_geometry_guided(
     report.grid_tets = grid.tets.len();
     let mut state = grid_state(grid, s_prior, domain, profile.band_inside, 0.5 * h);
     let mut field = Field::<f32>::new(profile.field.clone(), 0x7ec4)?;
-    let mut opt = Adam::for_field(&field, profile.table_lr, profile.mlp_lr, profile.weight_decay);
     match profile.sdf_form {
         SdfForm::Residual => {
             // Ψ_g = 0 at the start: the surface is the prior's, L_init = 0.
@@ -687,6 +717,9 @@ pub fn reconstruct_geometry_guided(
             report.l_init = fit_init_with(&mut field, &mut init_opt, &target, &init, map)?.last_mse;
         }
     }
+    let opt = Adam::for_field(&field, profile.table_lr, profile.mlp_lr, profile.weight_decay);
+    let mut field = Psi::new(field, opt, backend)?;
+    field.reserve(state.active.len())?;
     report.timings.push(("L_init", t.elapsed()));
 
     let deadline = started + profile.time_budget;
@@ -698,8 +731,6 @@ pub fn reconstruct_geometry_guided(
     let mut sampler = CameraSampler::new(0.5 * (blo + bhi), head, 1.0 / frame_unit.scale, profile.render_height, 0x5d5);
     let mut ws = MtWorkspace::default();
     let mut mt_grads = MtGrads::default();
-    let mut tape = Tape::default();
-    let mut grads = field.zero_grads();
     let mut mark = vec![u32::MAX; state.grid.vertices.len()];
     let total = profile.t_coarse + profile.t_fine;
     let mut phase_start = Instant::now();
@@ -711,7 +742,7 @@ pub fn reconstruct_geometry_guided(
             report.timings.push(("optimise coarse", phase_start.elapsed()));
             let t = Instant::now();
             // Subdivide the surface tets; new vertices ask the field (and the prior) like the old ones.
-            let ev = evaluate(&field, &state, profile.sdf_form);
+            let ev = evaluate(&mut field, &state, profile.sdf_form);
             let sub = subdivide_surface_tets(&state.grid, &ev.sdf, |points| {
                 // New midpoints: the field's value on top of the prior, as for every other vertex.
                 let base = prior_at(points);
@@ -729,6 +760,7 @@ pub fn reconstruct_geometry_guided(
             let s_prior = prior_at(&sub.grid.vertices);
             report.fine_grid_tets = sub.grid.tets.len();
             state = grid_state(sub.grid, s_prior, domain, profile.band_inside, 0.25 * h);
+            field.reserve(state.active.len())?;
             mark = vec![u32::MAX; state.grid.vertices.len()];
             report.timings.push(("subdivide", t.elapsed()));
             phase_start = Instant::now();
@@ -740,7 +772,7 @@ pub fn reconstruct_geometry_guided(
         let clock = Instant::now();
         let refresh = cache.is_none() || step % FULL_EVALUATION_EVERY == 0 || step == profile.t_coarse;
         if refresh {
-            let full = evaluate(&field, &state, profile.sdf_form);
+            let full = evaluate(&mut field, &state, profile.sdf_form);
             report.field_points[0] += state.active.len() as u64;
             let width = BAND_HALF_EDGES * state.offset_bound;
             band = (0..state.active.len() as u32)
@@ -749,7 +781,7 @@ pub fn reconstruct_geometry_guided(
             x_band = band.iter().flat_map(|&k| state.x_active[3 * k as usize..3 * k as usize + 3].to_vec()).collect();
             cache = Some(full);
         } else if let Some(ev) = cache.as_mut() {
-            evaluate_band(&field, &state, profile.sdf_form, ev, &band, &x_band);
+            evaluate_band(&mut field, &state, profile.sdf_form, ev, &band, &x_band);
             report.field_points[0] += band.len() as u64;
         }
         let ev = cache.as_ref().expect("evaluated above");
@@ -771,6 +803,7 @@ pub fn reconstruct_geometry_guided(
             input.signals,
             true,
             Some((&mut *guidance, &mut sampler)),
+            gpu,
         )?;
         report.step_seconds[2] += clock.elapsed().as_secs_f64();
         let clock = Instant::now();
@@ -827,10 +860,7 @@ pub fn reconstruct_geometry_guided(
         }
         report.field_points[1] += subset.len() as u64;
         if !subset.is_empty() {
-            field.forward_train(&x_sub, &mut tape);
-            grads.zero();
-            field.backward(&x_sub, &mut tape, &d_out, &mut grads, None);
-            opt.step_field(&mut field, &grads);
+            field.train(&x_sub, &d_out)?;
         }
         report.step_seconds[3] += clock.elapsed().as_secs_f64();
         step += 1;
@@ -846,10 +876,20 @@ pub fn reconstruct_geometry_guided(
 
     // Extraction.
     let t = Instant::now();
-    let ev = evaluate(&field, &state, profile.sdf_form);
+    let ev = evaluate(&mut field, &state, profile.sdf_form);
     let mesh = marching_tets_with(&state.grid, &ev.sdf, Some(&ev.offsets), &mut ws)?;
-    let final_terms =
-        step_losses(profile, &view, &frame_unit, &mesh.positions, &mesh.triangles, step, input.signals, false, None)?;
+    let final_terms = step_losses(
+        profile,
+        &view,
+        &frame_unit,
+        &mesh.positions,
+        &mesh.triangles,
+        step,
+        input.signals,
+        false,
+        None,
+        gpu,
+    )?;
     report.end = final_terms.terms;
     let metres: Vec<Vec3> = mesh.positions.iter().map(|&u| frame_unit.to_metres(u)).collect();
     let (mut positions, triangles) =

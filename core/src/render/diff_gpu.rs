@@ -8,6 +8,10 @@
 //! multiply-adds, division) moves a pixel centre across an edge or breaks a depth tie differently. Antialias
 //! gathers each pixel's pairs in the CPU's order (the CPU's sums term by term); the vertex gradients are
 //! scattered with a compare-exchange float add, so they match the CPU to summation order, not bit for bit.
+//!
+//! Buffers persist: a frame, a topology and an antialiased image take their buffers from the rasterizer's
+//! [`BufferPool`] and give them back when dropped, so an optimisation loop allocates nothing once it has seen its
+//! largest mesh and image.
 
 use super::diff::{DiffCamera, Topology, check_mesh};
 use super::raster::{NEAR, NO_TRIANGLE, Rasterized};
@@ -15,6 +19,7 @@ use crate::camera::Camera;
 use crate::field::gpu::GpuContext;
 use crate::{Error, Result};
 use glam::Vec3;
+use std::sync::{Arc, Mutex};
 
 const RASTER_COMMON: &str = include_str!("../../../shaders/raster_common.wgsl");
 const RASTER: &str = include_str!("../../../shaders/raster.wgsl");
@@ -32,9 +37,61 @@ fn groups(threads: u32) -> (u32, u32) {
     (x, wg.div_ceil(x))
 }
 
+/// Buffers given back by dropped frames, for the next frame to take.
+#[derive(Default)]
+pub struct BufferPool {
+    free: Mutex<Vec<wgpu::Buffer>>,
+}
+
+/// Buffers the pool keeps; past it the smallest goes (a growing mesh leaves its smaller buffers behind).
+const POOL_KEPT: usize = 48;
+
+impl BufferPool {
+    /// The smallest free buffer of `usage` holding `bytes`, or a new one.
+    fn take(&self, ctx: &GpuContext, label: &str, bytes: usize, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        let size = (bytes.max(4).div_ceil(4) * 4) as u64;
+        let kept = {
+            let mut free = self.free.lock().expect("buffer pool");
+            let best = free
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| b.usage() == usage && b.size() >= size)
+                .min_by_key(|(_, b)| b.size())
+                .map(|(i, _)| i);
+            best.map(|i| free.swap_remove(i))
+        };
+        kept.unwrap_or_else(|| ctx.buffer(label, bytes, usage))
+    }
+
+    fn storage(&self, ctx: &GpuContext, label: &str, floats: usize) -> wgpu::Buffer {
+        use wgpu::BufferUsages as U;
+        self.take(ctx, label, floats * 4, U::STORAGE | U::COPY_DST | U::COPY_SRC)
+    }
+
+    /// A storage buffer whose first `floats` values are zero (a scatter target, a counter).
+    fn zeroed(&self, ctx: &GpuContext, label: &str, floats: usize) -> wgpu::Buffer {
+        let b = self.storage(ctx, label, floats);
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        enc.clear_buffer(&b, 0, Some((floats.max(1) * 4) as u64));
+        ctx.queue.submit([enc.finish()]);
+        b
+    }
+
+    /// Gives buffers back; work already submitted that uses them runs first (one queue, in order).
+    fn give(&self, buffers: impl IntoIterator<Item = wgpu::Buffer>) {
+        let mut free = self.free.lock().expect("buffer pool");
+        free.extend(buffers);
+        while free.len() > POOL_KEPT {
+            let smallest = (0..free.len()).min_by_key(|&i| free[i].size()).expect("not empty");
+            free.swap_remove(smallest);
+        }
+    }
+}
+
 /// The compiled kernels; one per device.
 pub struct GpuRasterizer<'a> {
     ctx: &'a GpuContext,
+    pool: Arc<BufferPool>,
     layout: wgpu::BindGroupLayout,
     clear: wgpu::ComputePipeline,
     project: wgpu::ComputePipeline,
@@ -60,6 +117,13 @@ pub struct GpuRasterizer<'a> {
 pub struct GpuTopology {
     triangles: usize,
     neighbours: wgpu::Buffer,
+    pool: Arc<BufferPool>,
+}
+
+impl Drop for GpuTopology {
+    fn drop(&mut self) {
+        self.pool.give([self.neighbours.clone()]);
+    }
 }
 
 /// The result of [`GpuFrame::antialias`], resident on the device.
@@ -170,15 +234,16 @@ impl<'a> GpuRasterizer<'a> {
             interpolate: ctx.pipeline(&module, &pl, "interpolate"),
             layout,
             ctx,
+            pool: Arc::default(),
         }
     }
 
     /// Uploads the edge adjacency that [`GpuFrame::antialias`] walks.
     pub fn topology(&self, topology: &Topology) -> GpuTopology {
         let words: Vec<f32> = topology.neighbours.iter().flatten().map(|&n| f32::from_bits(n)).collect();
-        let neighbours = self.ctx.storage("neighbours", words.len());
+        let neighbours = self.pool.storage(self.ctx, "neighbours", words.len());
         self.ctx.write_f32(&neighbours, &words);
-        GpuTopology { triangles: topology.neighbours.len(), neighbours }
+        GpuTopology { triangles: topology.neighbours.len(), neighbours, pool: self.pool.clone() }
     }
 
     /// Uploads the mesh and rasterizes it (submitted, not waited for; reading waits).
@@ -226,12 +291,13 @@ impl<'a> GpuRasterizer<'a> {
             0,
             0,
         ];
-        let params = ctx.buffer("raster params", 96, U::UNIFORM | U::COPY_DST);
+        let pool = &self.pool;
+        let params = pool.take(ctx, "raster params", 96, U::UNIFORM | U::COPY_DST);
         let pos: Vec<f32> = positions.iter().flat_map(|p| p.to_array()).collect();
-        let positions_buf = ctx.storage("positions", pos.len());
+        let positions_buf = pool.storage(ctx, "positions", pos.len());
         ctx.write_f32(&positions_buf, &pos);
         let tri_words: Vec<f32> = triangles.iter().flatten().map(|&i| f32::from_bits(i)).collect();
-        let triangles_buf = ctx.storage("triangles", tri_words.len());
+        let triangles_buf = pool.storage(ctx, "triangles", tri_words.len());
         ctx.write_f32(&triangles_buf, &tri_words);
         let frame = GpuFrame {
             ctx,
@@ -245,15 +311,15 @@ impl<'a> GpuRasterizer<'a> {
             positions: positions_buf,
             triangles: triangles_buf,
             // At least one element of the shaders' vec4 arrays: bindings must hold one (empty meshes, images).
-            verts: ctx.storage("verts", positions.len().max(1) * 8),
-            depth_bits: ctx.storage("depth bits", pixels),
-            ids: ctx.storage("ids", pixels),
-            bary_depth: ctx.storage("barycentrics and depth", pixels.max(1) * 4),
+            verts: pool.storage(ctx, "verts", positions.len().max(1) * 8),
+            depth_bits: pool.storage(ctx, "depth bits", pixels),
+            ids: pool.storage(ctx, "ids", pixels),
+            bary_depth: pool.storage(ctx, "barycentrics and depth", pixels.max(1) * 4),
         };
         frame.write_params(0);
         // Interpolation's buffers are bound later; placeholders now (two, as one buffer may not be both
         // read-only and writable in a dispatch).
-        let (no_attributes, no_output) = (ctx.storage("no attributes", 1), ctx.storage("no output", 1));
+        let (no_attributes, no_output) = (pool.storage(ctx, "no attributes", 1), pool.storage(ctx, "no output", 1));
         let bind = frame.bind(&no_attributes, &no_output);
         let px = pixels as u32;
         let nt = triangles.len() as u32;
@@ -267,6 +333,7 @@ impl<'a> GpuRasterizer<'a> {
                 (&self.resolve, px),
             ],
         );
+        pool.give([no_attributes, no_output]);
         Ok(frame)
     }
 
@@ -315,7 +382,25 @@ impl<'a> GpuRasterizer<'a> {
     }
 }
 
+impl Drop for GpuFrame<'_> {
+    fn drop(&mut self) {
+        self.rasterizer.pool.give([
+            self.params.clone(),
+            self.positions.clone(),
+            self.triangles.clone(),
+            self.verts.clone(),
+            self.depth_bits.clone(),
+            self.ids.clone(),
+            self.bary_depth.clone(),
+        ]);
+    }
+}
+
 impl<'a> GpuFrame<'a> {
+    fn pool(&self) -> &BufferPool {
+        &self.rasterizer.pool
+    }
+
     fn write_params(&self, channels: u32) {
         let mut w = self.params_words.clone();
         w[20] = channels;
@@ -358,6 +443,7 @@ impl<'a> GpuFrame<'a> {
     pub fn interpolate(&self, attributes: &[f32], channels: usize) -> Result<Vec<f32>> {
         let out = self.interpolate_on_device(attributes, channels)?;
         let v = self.ctx.read_f32(&out, (self.width * self.height) as usize * channels);
+        self.pool().give([out]);
         Ok(v)
     }
 
@@ -371,12 +457,13 @@ impl<'a> GpuFrame<'a> {
             )));
         }
         let n = (self.width * self.height) as usize * channels;
-        let attr = self.ctx.storage("attributes", attributes.len());
+        let attr = self.pool().storage(self.ctx, "attributes", attributes.len());
         self.ctx.write_f32(&attr, attributes);
-        let out = self.ctx.storage("interpolated", n);
+        let out = self.pool().storage(self.ctx, "interpolated", n);
         self.write_params(channels as u32);
         let bind = self.bind(&attr, &out);
         self.rasterizer.run(&bind, &[(&self.rasterizer.interpolate, n as u32)]);
+        self.pool().give([attr]);
         Ok(out)
     }
 
@@ -392,11 +479,13 @@ impl<'a> GpuFrame<'a> {
         let pixels = (self.width * self.height) as usize;
         let b = self.ctx.read_f32(&bary, pixels * 4);
         let p = self.ctx.read_f32(&pos, self.vertices * 3);
-        Ok(InterpolateGrads {
+        let grads = InterpolateGrads {
             attributes: self.ctx.read_f32(&attr, attributes.len()),
             barycentric: b.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect(),
             positions: p.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-        })
+        };
+        self.pool().give([attr, pos, bary]);
+        Ok(grads)
     }
 
     /// [`interpolate_backward`](Self::interpolate_backward) without the readback (for timing): the buffers of
@@ -417,9 +506,11 @@ impl<'a> GpuFrame<'a> {
                 grad_out.len()
             )));
         }
-        let g = self.ctx.storage("grad interpolated", grad_out.len());
+        let g = self.pool().storage(self.ctx, "grad interpolated", grad_out.len());
         self.ctx.write_f32(&g, grad_out);
-        self.interpolate_backward_buffer(attributes, channels, &g)
+        let grads = self.interpolate_backward_buffer(attributes, channels, &g);
+        self.pool().give([g]);
+        grads
     }
 
     /// [`interpolate_backward_on_device`](Self::interpolate_backward_on_device) of a ∂L/∂interpolated already on
@@ -441,12 +532,13 @@ impl<'a> GpuFrame<'a> {
             )));
         }
         let ctx = self.ctx;
-        let attr = ctx.storage("attributes", attributes.len());
+        let pool = self.pool();
+        let attr = pool.storage(ctx, "attributes", attributes.len());
         ctx.write_f32(&attr, attributes);
-        // New buffers are zeroed: the scatter targets start at zero.
-        let grad_attr = ctx.storage("grad attributes", attributes.len());
-        let grad_pos = ctx.storage("grad positions", self.vertices * 3);
-        let grad_bary = ctx.storage("grad barycentrics", pixels.max(1) * 4);
+        // The scatter targets start at zero.
+        let grad_attr = pool.zeroed(ctx, "grad attributes", attributes.len());
+        let grad_pos = pool.zeroed(ctx, "grad positions", self.vertices * 3);
+        let grad_bary = pool.zeroed(ctx, "grad barycentrics", pixels.max(1) * 4);
         self.write_params(channels as u32);
         let bind = ctx.bind(
             &self.rasterizer.grad_layout,
@@ -465,6 +557,7 @@ impl<'a> GpuFrame<'a> {
         );
         let r = self.rasterizer;
         r.run(&bind, &[(&r.interpolate_backward, pixels as u32), (&r.to_world, self.vertices as u32)]);
+        pool.give([attr]);
         Ok((grad_attr, grad_pos, grad_bary))
     }
 
@@ -478,7 +571,7 @@ impl<'a> GpuFrame<'a> {
                 color.len()
             )));
         }
-        let col = self.ctx.storage("colour", color.len());
+        let col = self.pool().storage(self.ctx, "colour", color.len());
         self.ctx.write_f32(&col, color);
         self.antialias_buffer(topology, col, channels)
     }
@@ -513,12 +606,13 @@ impl<'a> GpuFrame<'a> {
         if pixels > 65_535 * WORKGROUP as usize {
             return Err(Error::Invalid(format!("GPU antialias: {pixels} pixels exceed one indirect dispatch")));
         }
-        let pairs = ctx.storage("antialias pairs", pixels.max(1) * 2 * PAIR_WORDS);
-        let out = ctx.storage("antialiased", pixels * channels);
-        // Zeroed at creation: the candidate count starts at 0.
+        let pool = self.pool();
+        let pairs = pool.storage(ctx, "antialias pairs", pixels.max(1) * 2 * PAIR_WORDS);
+        let out = pool.storage(ctx, "antialiased", pixels * channels);
+        // The candidate count starts at 0.
+        let work = pool.zeroed(ctx, "antialias candidates", 4 + pixels);
         use wgpu::BufferUsages as U;
-        let work = ctx.buffer("antialias candidates", (4 + pixels) * 4, U::STORAGE | U::COPY_SRC);
-        let args = ctx.buffer("antialias dispatch", 16, U::INDIRECT | U::COPY_DST);
+        let args = pool.take(ctx, "antialias dispatch", 16, U::INDIRECT | U::COPY_DST);
         self.write_params(channels as u32);
         let bind = ctx.bind(
             &self.rasterizer.aa_layout,
@@ -551,6 +645,18 @@ impl<'a> GpuFrame<'a> {
     }
 }
 
+impl Drop for GpuAntialiased<'_> {
+    fn drop(&mut self) {
+        self.frame.pool().give([
+            self.color.clone(),
+            self.out.clone(),
+            self.pairs.clone(),
+            self.work.clone(),
+            self.args.clone(),
+        ]);
+    }
+}
+
 impl GpuAntialiased<'_> {
     /// The antialiased image, read back.
     pub fn read(&self) -> Vec<f32> {
@@ -563,7 +669,9 @@ impl GpuAntialiased<'_> {
         let (gc, gp) = self.backward_on_device(grad_out)?;
         let f = self.frame;
         let p = f.ctx.read_f32(&gp, f.vertices * 3);
-        Ok((f.ctx.read_f32(&gc, grad_out.len()), p.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()))
+        let color = f.ctx.read_f32(&gc, grad_out.len());
+        f.pool().give([gc, gp]);
+        Ok((color, p.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()))
     }
 
     /// [`backward`](Self::backward) without the readback (for timing): the buffers of ∂L/∂colour (per pixel) and
@@ -578,13 +686,13 @@ impl GpuAntialiased<'_> {
                 self.channels
             )));
         }
-        let ctx = f.ctx;
-        let g = ctx.storage("grad antialiased", grad_out.len());
+        let (ctx, pool) = (f.ctx, f.pool());
+        let g = pool.storage(ctx, "grad antialiased", grad_out.len());
         ctx.write_f32(&g, grad_out);
-        let grad_color = ctx.storage("grad colour", grad_out.len());
-        // Zeroed at creation: the scatter target.
-        let grad_screen = ctx.storage("grad screen", f.vertices * 2);
-        let grad_pos = ctx.storage("grad positions", f.vertices * 3);
+        let grad_color = pool.storage(ctx, "grad colour", grad_out.len());
+        // The scatter target starts at zero.
+        let grad_screen = pool.zeroed(ctx, "grad screen", f.vertices * 2);
+        let grad_pos = pool.storage(ctx, "grad positions", f.vertices * 3);
         f.write_params(self.channels as u32);
         let r = f.rasterizer;
         let bind = ctx.bind(
@@ -597,6 +705,7 @@ impl GpuAntialiased<'_> {
             (&r.aa_grad_pairs, &self.work, &self.args),
             &[(&r.aa_grad_world, f.vertices as u32)],
         );
+        pool.give([g, grad_screen]);
         Ok((grad_color, grad_pos))
     }
 
