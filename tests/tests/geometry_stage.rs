@@ -449,6 +449,10 @@ fn a_few_steps_on_wgpu_agree_with_the_cpu() {
     let gpu = Backend::open(BackendChoice::Wgpu)
         .unwrap_or_else(|e| panic!("the wgpu stage test needs an adapter (lavapipe: `cargo xtask setup`): {e}"));
     assert!(matches!(Backend::open(BackendChoice::Cpu), Ok(Backend::Cpu)));
+    // Auto takes a hardware adapter and never a software one (lavapipe here, in CI).
+    let software = gpu.gpu().is_some_and(|ctx| ctx.is_software());
+    let auto = Backend::open(BackendChoice::Auto).unwrap();
+    assert_eq!(matches!(auto, Backend::Cpu), software, "auto chose {} with {} present", auto.name(), gpu.name());
     let on_cpu = reconstruct_geometry_on(&input, &profile, &mut NoGuidance, &Backend::Cpu).unwrap();
     let on_gpu = reconstruct_geometry_on(&input, &profile, &mut NoGuidance, &gpu).unwrap();
     let (c, g) = (&on_cpu.report, &on_gpu.report);
