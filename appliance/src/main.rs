@@ -19,7 +19,8 @@ const USAGE: &str = "usage:
   lifelike check-bundle DIR...   verify and load model bundles (diffusion, parser, VQA) as a booth would
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
                 [--out DIR] [--geometry booth|paper|ci|off] [--no-depth] [--no-thickness] [--gap] [--no-hanging] [--no-face]
-                [--texture booth|direct|paper|ci|off] [--light known|estimated|none] [--diffusion DIR]
+                [--texture booth|direct|paper|ci|off] [--light known|estimated|none] [--diffusion DIR] [--seeds N]
+  lifelike eval --photos DIR [--out DIR] [--geometry booth|paper|ci|off] [--backend auto|cpu|wgpu]
   lifelike kiosk [--config FILE] [--camera sim|v4l2|depthai] [--profile booth|small] [--auto-guests N] [--dir DIR]
                 [--summary FILE] [--geometry booth|ci|off] [--controller none|hid|simulated]
   lifelike status [--config FILE | --socket PATH]
@@ -35,6 +36,19 @@ fn main() -> ExitCode {
     }
     let result = match args.first().map(String::as_str) {
         Some("demo") => parse_demo(&args[1..]).and_then(|o| run(&o)).map(|report| report.to_string()),
+        Some("eval") if args.iter().any(|a| a == "--photos") => {
+            parse_photos(&raw[1..]).and_then(|(dir, out, options)| {
+                let sheet = lifelike_appliance::eval::photos::run_photos(&dir, &out, &options)?;
+                let refused = sheet.rows.iter().filter(|r| r.outcome.is_err()).count();
+                Ok(format!(
+                    "{} photos, {} avatars, {refused} refused or failed; contact sheet {}, index {}",
+                    sheet.rows.len(),
+                    sheet.rows.len() - refused,
+                    sheet.sheet.display(),
+                    sheet.index.display()
+                ))
+            })
+        }
         Some("eval") => parse_eval(&args[1..]).and_then(|o| lifelike_appliance::eval::run(&o)).map(|run| {
             format!(
                 "{}\nresults: {} and {}; peak RSS {:.0} MB, {:.1} s",
@@ -138,11 +152,17 @@ const DEMO_HELP: &str = "lifelike demo: a simulated booth session on embedded de
 
 const EVAL_HELP: &str = "lifelike eval: the evaluation bench (subjects photographed in the simulated booth, scored)
 
+  --photos DIR              real photos instead (no ground truth, so no scores): each through `lifelike
+                            reconstruct`, with what intake saw (mask, landmarks), the avatar's turntable and its
+                            height, on one contact sheet (sheet.png) and an HTML index (default out: out/eval/photos);
+                            takes --out, --geometry and --backend
   --set ci|dev              a seeded set of guests (default dev)
   --subject FILE.glb|sim:SEED[:GARMENT]   a glTF/GLB file or a simulated guest (repeatable)
   --profile booth|small     full-resolution frames or quarter-size ones (default booth)
   --camera webcam|oak       the booth camera (default webcam)
   --out DIR                 the run folder (default out/eval/SET-PROFILE)
+  --seeds N                 photograph every subject in N booths (backdrop, camera placement, light, noise; the
+                            first is the subject's own), with means and standard deviations (1-20, default 1)
   --geometry booth|paper|ci|off   the geometry stage's profile
   --backend auto|cpu|wgpu         where the geometry stage's steps run (default auto: a hardware GPU, else cpu)
   --no-depth, --no-thickness      switch a signal of the geometry stage off
@@ -168,6 +188,47 @@ fn help_text(args: &[String]) -> Option<String> {
     }
 }
 
+/// `lifelike eval --photos DIR [--out DIR] [--geometry P] [--backend B]` (paths kept as OsStrings).
+fn parse_photos(
+    args: &[OsString],
+) -> Result<(std::path::PathBuf, std::path::PathBuf, lifelike_appliance::reconstruct::ReconstructOptions), String> {
+    use lifelike_appliance::reconstruct::{GuidanceBundles, IntakeConfig, ReconstructOptions};
+    let (mut dir, mut out) = (None, None);
+    let mut options = ReconstructOptions {
+        texture_size: 1024,
+        geometry: lifelike_core::geometry::GeometryProfile::named("booth"),
+        intake: IntakeConfig::default(),
+        format: lifelike_core::export::Format::Glb,
+        guidance: GuidanceBundles::default(),
+        backend: Default::default(),
+    };
+    let mut it = args.iter();
+    while let Some(flag) = it.next() {
+        let flag = flag.to_string_lossy();
+        let mut value = || it.next().cloned().ok_or_else(|| format!("{flag} needs a value\n{USAGE}"));
+        match flag.as_ref() {
+            "--photos" => dir = Some(std::path::PathBuf::from(value()?)),
+            "--out" => out = Some(std::path::PathBuf::from(value()?)),
+            "--geometry" => {
+                let name = value()?.to_string_lossy().into_owned();
+                options.geometry = match name.as_str() {
+                    "off" => None,
+                    _ => Some(
+                        lifelike_core::geometry::GeometryProfile::named(&name)
+                            .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off"))?,
+                    ),
+                }
+            }
+            "--backend" => options.backend = backend_choice(Some(&value()?.to_string_lossy().into_owned()))?,
+            other => {
+                return Err(format!("eval --photos: unknown option {other} (it takes --out, --geometry, --backend)"));
+            }
+        }
+    }
+    let dir = dir.ok_or("--photos needs a folder")?;
+    Ok((dir, out.unwrap_or_else(|| "out/eval/photos".into()), options))
+}
+
 fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, String> {
     use lifelike_appliance::eval::{EvalOptions, LightingChoice, Profile, SubjectSpec, subject_set};
     let (mut set, mut files) = (None, Vec::new());
@@ -183,6 +244,7 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
         lighting: LightingChoice::Known,
         diffusion: None,
         backend: Default::default(),
+        seeds: 1,
     };
     let mut geometry: Option<String> = None;
     let mut no_face = false;
@@ -224,6 +286,14 @@ fn parse_eval(args: &[String]) -> Result<lifelike_appliance::eval::EvalOptions, 
                 }
             }
             "--out" => out = Some(value()?),
+            "--seeds" => {
+                let v = value()?;
+                options.seeds = v
+                    .parse::<usize>()
+                    .ok()
+                    .filter(|n| (1..=20).contains(n))
+                    .ok_or_else(|| format!("--seeds {v}: expected a number of booths from 1 to 20"))?;
+            }
             "--geometry" => geometry = Some(value()?),
             "--no-depth" => options.signals.depth = false,
             "--no-thickness" => options.signals.prior_thickness = false,

@@ -312,7 +312,7 @@ pub fn run(photo: &Path, out: &Path, texture_size: u32, geometry: Option<&Geomet
 }
 
 /// The bundles of `bundles`, loaded and verified (all or none), before any photo work.
-fn load_bundles(
+pub fn load_bundles(
     bundles: &GuidanceBundles,
 ) -> Result<Option<(DiffusionBundle, Option<(ParserBundle, VqaBundle)>)>, String> {
     let Some(dir) = &bundles.diffusion else { return Ok(None) };
@@ -336,10 +336,55 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
     }
     let bundles = load_bundles(&options.guidance)?;
     let decoded = decode_photo_with(photo, &options.intake)?;
-    let image = &decoded.image;
     let body = BodyModel::load_default().map_err(|e| format!("cannot load the body model: {e}"))?;
     let models = PersonModels::load_default().map_err(|e| format!("cannot load the person models: {e}"))?;
-    let person = find_person(&models, image, &options.intake).map_err(|e| format!("{}: {e}", photo.display()))?;
+    let made = avatar_from_photo(&models, &body, photo, &decoded, options, bundles)?;
+    let mut written = Vec::new();
+    for (file, format) in &outputs {
+        let rights = Rights::default();
+        let bytes = match format {
+            Format::Vrm => made.result.avatar.to_vrm_with("lifelike-avatar", &rights, &VrmLicence::default()),
+            _ => made.result.avatar.to_glb_with("lifelike-avatar", &rights),
+        }
+        .map_err(|e| format!("{} export: {e}", if *format == Format::Vrm { "VRM" } else { "GLB" }))?;
+        write_atomically(file, &bytes).map_err(|e| format!("cannot write {}: {e}", file.display()))?;
+        written.push(format!("{} ({:.2} MB)", file.display(), bytes.len() as f64 / 1e6));
+    }
+    Ok(format!(
+        "wrote {} in {:.1} s: {} avatar, {:.2} m tall; {:.0}% of the texture seen in the photo{}",
+        written.join(" and "),
+        started.elapsed().as_secs_f64(),
+        made.result.kind,
+        made.height_m,
+        100.0 * made.result.prior.texture.seen_fraction,
+        made.notes.iter().map(|n| format!("; {n}")).collect::<String>()
+    ))
+}
+
+/// The avatar of one photo, and what intake saw on the way.
+pub struct PhotoAvatar {
+    pub result: lifelike_core::pipeline::Reconstruction,
+    /// The image the reconstruction read: the decoded photo, or the crop around the person (the mask and the
+    /// landmarks of `result.prior` are in its pixels).
+    pub input_image: image::RgbImage,
+    /// The fitted body's height, metres.
+    pub height_m: f32,
+    /// What intake did or saw (orientation applied, scaled, cropped, others in the photo, guidance used).
+    pub notes: Vec<String>,
+}
+
+/// Intake's person checks, the reconstruction and the height gate on a decoded photo (`photo` names it in
+/// messages); `bundles` as [`load_bundles`] gives them.
+pub fn avatar_from_photo(
+    models: &PersonModels,
+    body: &BodyModel,
+    photo: &Path,
+    decoded: &Photo,
+    options: &ReconstructOptions,
+    bundles: Option<(DiffusionBundle, Option<(ParserBundle, VqaBundle)>)>,
+) -> Result<PhotoAvatar, String> {
+    let image = &decoded.image;
+    let person = find_person(models, image, &options.intake).map_err(|e| format!("{}: {e}", photo.display()))?;
     check_framing(&person.landmarks, image.width(), image.height(), &options.intake)
         .map_err(|e| format!("{}: {e}", photo.display()))?;
 
@@ -390,8 +435,8 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
     };
     let stages = StageOptions { geometry: options.geometry.clone(), backend: options.backend, ..Default::default() };
     let result = match sds.as_mut() {
-        Some(sds) => reconstruct_guided(&models, &body, &input, &stages, sds),
-        None => reconstruct(&models, &body, &input, &stages),
+        Some(sds) => reconstruct_guided(models, body, &input, &stages, sds),
+        None => reconstruct(models, body, &input, &stages),
     }
     .map_err(|e| format!("{}: {e}", photo.display()))?;
     if person.crop.is_some() {
@@ -415,17 +460,6 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
              (or set --min-height/--max-height)",
             photo.display()
         ));
-    }
-    let mut written = Vec::new();
-    for (file, format) in &outputs {
-        let rights = Rights::default();
-        let bytes = match format {
-            Format::Vrm => result.avatar.to_vrm_with("lifelike-avatar", &rights, &VrmLicence::default()),
-            _ => result.avatar.to_glb_with("lifelike-avatar", &rights),
-        }
-        .map_err(|e| format!("{} export: {e}", if *format == Format::Vrm { "VRM" } else { "GLB" }))?;
-        write_atomically(file, &bytes).map_err(|e| format!("cannot write {}: {e}", file.display()))?;
-        written.push(format!("{} ({:.2} MB)", file.display(), bytes.len() as f64 / 1e6));
     }
     let mut notes = Vec::new();
     if let Some(o) = decoded.orientation {
@@ -453,14 +487,7 @@ pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Resul
         1 => notes.push("1 other person was seen in the photo and left out".into()),
         n => notes.push(format!("{n} other people were seen in the photo and left out")),
     }
-    Ok(format!(
-        "wrote {} in {:.1} s: {} avatar, {height:.2} m tall; {:.0}% of the texture seen in the photo{}",
-        written.join(" and "),
-        started.elapsed().as_secs_f64(),
-        result.kind,
-        100.0 * result.prior.texture.seen_fraction,
-        notes.iter().map(|n| format!("; {n}")).collect::<String>()
-    ))
+    Ok(PhotoAvatar { result, input_image, height_m: height, notes })
 }
 
 /// Options a library caller may have filled in by hand get the command line's checks.

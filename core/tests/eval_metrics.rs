@@ -274,6 +274,37 @@ fn orbit_cameras_circle_the_centre_at_the_given_distance() {
 }
 
 #[test]
+fn orthographic_views_keep_the_scale_through_the_depth_of_a_person() {
+    let (lo, hi) = bounds(&body().positions);
+    let ortho = orbit_cameras_orthographic(lo, hi, 512).unwrap();
+    let perspective = orbit_cameras_framing(lo, hi, 512).unwrap();
+    let centre = 0.5 * (lo + hi);
+    // A 10 cm bar at the front and at the back of the bounds (0.5 m apart along the view): the same length in
+    // pixels within 0.1% orthographically, over 10% apart in the perspective framing (3.7 m away).
+    for (k, cam) in ortho.iter().enumerate() {
+        let towards = (cam.eye() - centre).normalize();
+        let across = towards.cross(Vec3::Y);
+        let length = |c: &lifelike_core::camera::Camera, at: Vec3| {
+            (c.project(at + 0.05 * across).0 - c.project(at - 0.05 * across).0).length()
+        };
+        let (front, back) = (centre + 0.25 * towards, centre - 0.25 * towards);
+        let ratio = length(cam, front) / length(cam, back);
+        assert!((ratio - 1.0).abs() < 1e-3, "view {k}: front/back scale {ratio}");
+        let ratio = length(&perspective[k], front) / length(&perspective[k], back);
+        assert!(ratio > 1.1, "view {k}: perspective front/back {ratio}");
+        // The framing: the bounding sphere fills the image's half-height with 5% margin.
+        let radius = 0.5 * (hi - lo).length() * 1.05;
+        let top = cam.project(centre + radius * Vec3::Y).0;
+        assert!((top.y - 0.0).abs() < 0.5, "view {k}: the sphere's top at row {}", top.y);
+        for corner in [lo, hi] {
+            let (px, _) = cam.project(corner);
+            assert!(px.x >= 0.0 && px.y >= 0.0 && px.x < 512.0 && px.y < 512.0, "{corner} falls outside the frame");
+        }
+    }
+    assert!(orbit_cameras_orthographic(Vec3::ONE, Vec3::ONE, 512).is_err());
+}
+
+#[test]
 fn normal_images_follow_the_convention_x_right_y_up_z_towards_the_viewer() {
     let sphere = icosphere(0.5, 4);
     let cam = orbit_cameras(Vec3::ZERO, 3.0, 128, 30.0)[0];

@@ -45,11 +45,27 @@ pub struct BoothConfig {
     pub texture_size: u32,
     /// What a sampled guest wears; None: the fitted layers, as [`Subject::sample`].
     pub wardrobe: Option<crate::Wardrobe>,
+    /// Another booth for the same guest: the backdrop, camera placement, light and sensor noise drawn from this
+    /// seed instead of `seed` (which then only chooses the guest). None: everything from `seed`, as always.
+    pub booth_seed: Option<u64>,
 }
 
 impl BoothConfig {
     pub fn new(seed: u64, camera: CameraModel) -> Self {
-        BoothConfig { seed, camera, resolution: None, hfov_deg: None, texture_size: 1024, wardrobe: None }
+        BoothConfig {
+            seed,
+            camera,
+            resolution: None,
+            hfov_deg: None,
+            texture_size: 1024,
+            wardrobe: None,
+            booth_seed: None,
+        }
+    }
+
+    /// The seed of the booth's own draws (backdrop, camera, light, noise).
+    pub fn booth_seed(&self) -> u64 {
+        self.booth_seed.unwrap_or(self.seed)
     }
 }
 
@@ -89,9 +105,12 @@ impl SimulatedBooth {
     /// A booth with a sampled guest.
     pub fn new(model: &BodyModel, config: BoothConfig) -> SimulatedBooth {
         let mut rng = SplitMix64::new(config.seed);
-        let backdrop = Backdrop::sample(&mut rng);
+        let mut backdrop = Backdrop::sample(&mut rng);
         let wardrobe = config.wardrobe.unwrap_or(crate::Wardrobe::Fitted);
         let subject = Subject::sample_dressed(model, rng.next_u64(), config.texture_size, wardrobe);
+        if let Some(seed) = config.booth_seed {
+            (rng, backdrop) = Self::booth_draws(seed);
+        }
         let (mesh, albedo) = (subject.mesh.clone(), subject.albedo.clone());
         Self::build(config, rng, backdrop, Some(subject), mesh, albedo)
     }
@@ -99,10 +118,17 @@ impl SimulatedBooth {
     /// A booth whose guest is a given textured mesh (metres, Y up, facing +Z; stood on the floor at the booth's
     /// spot by the caller).
     pub fn with_guest_mesh(config: BoothConfig, mesh: SkinnedMesh, albedo: LinearImage) -> SimulatedBooth {
-        let mut rng = SplitMix64::new(config.seed);
-        let backdrop = Backdrop::sample(&mut rng);
-        let _ = rng.next_u64(); // the draw a sampled guest would take, so the camera matches the seed's
+        let (rng, backdrop) = Self::booth_draws(config.booth_seed());
         Self::build(config, rng, backdrop, None, mesh, albedo)
+    }
+
+    /// The backdrop of a booth seed, and its generator placed where the camera's draws start (after the draw a
+    /// sampled guest takes, so a booth seed gives the same booth with or without a sampled guest).
+    fn booth_draws(seed: u64) -> (SplitMix64, Backdrop) {
+        let mut rng = SplitMix64::new(seed);
+        let backdrop = Backdrop::sample(&mut rng);
+        let _ = rng.next_u64();
+        (rng, backdrop)
     }
 
     fn build(
@@ -250,7 +276,7 @@ impl SimulatedBooth {
     fn capture(&mut self, with_subject: bool) -> Frame {
         let index = self.frames_taken;
         self.frames_taken += 1;
-        let mut rng = SplitMix64::new(self.config.seed ^ (index + 1).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+        let mut rng = SplitMix64::new(self.config.booth_seed() ^ (index + 1).wrapping_mul(0xD6E8_FEB8_6659_FD93));
         let linear = if with_subject { &self.frame_linear } else { &self.plate_linear };
         let mut rgb = image::RgbImage::new(linear.width, linear.height);
         for (p, c) in rgb.pixels_mut().zip(&linear.pixels) {
@@ -280,7 +306,7 @@ impl SimulatedBooth {
             &plate_depth
         };
         let (baseline, focal, disparity_sigma) = (0.075f32, 800.0f32, 0.15f32);
-        let blob_seed = self.config.seed ^ 0xB10B;
+        let blob_seed = self.config.booth_seed() ^ 0xB10B;
         let mut mm = vec![0u16; (w * h) as usize];
         for y in 0..h {
             for x in 0..w {
@@ -311,8 +337,12 @@ impl SimulatedBooth {
 impl FrameSource for SimulatedBooth {
     fn describe(&self) -> String {
         format!(
-            "simulated booth (seed {}, {:?}, {}x{})",
-            self.config.seed, self.config.camera, self.camera.width, self.camera.height
+            "simulated booth (seed {}{}, {:?}, {}x{})",
+            self.config.seed,
+            self.config.booth_seed.map(|b| format!(", booth seed {b}")).unwrap_or_default(),
+            self.config.camera,
+            self.camera.width,
+            self.camera.height
         )
     }
 

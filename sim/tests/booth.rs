@@ -33,6 +33,25 @@ fn the_same_seed_gives_the_same_frames_and_another_seed_another_scene() {
 }
 
 #[test]
+fn a_booth_seed_keeps_the_guest_and_changes_the_booth() {
+    let plain = small(5, CameraModel::Webcam720p);
+    let mut config = BoothConfig::new(5, CameraModel::Webcam720p);
+    config.resolution = Some((480, 270));
+    config.texture_size = 256;
+    // No booth seed and the guest's own seed as the booth seed are the same booth.
+    config.booth_seed = Some(5);
+    let same = SimulatedBooth::new(model(), config.clone());
+    config.booth_seed = Some(77);
+    let other = SimulatedBooth::new(model(), config);
+    let (p, o) = (plain.ground_truth(), other.ground_truth());
+    assert_eq!(p.mesh.positions, o.mesh.positions, "the guest is the seed's");
+    assert_eq!(p.albedo.pixels, o.albedo.pixels);
+    assert_eq!(plain.camera(), same.camera());
+    assert_ne!(plain.camera(), other.camera(), "the camera is the booth seed's");
+    assert_ne!(plain.light().direction, other.light().direction);
+}
+
+#[test]
 fn the_ground_truth_mask_is_where_the_photo_differs_from_the_clean_plate() {
     for seed in [1, 2, 3] {
         let mut booth = small(seed, CameraModel::Webcam720p);

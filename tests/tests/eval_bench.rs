@@ -31,6 +31,7 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
         lighting: lifelike_appliance::eval::LightingChoice::Known,
         diffusion: None,
         backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+        seeds: 1,
     };
     let run = run(&options).expect("the bench runs");
     println!("{}", run.table);
@@ -121,6 +122,7 @@ fn with_a_diffusion_bundle_the_bench_reports_its_sds_steps_and_the_person_mask()
         lighting: lifelike_appliance::eval::LightingChoice::Known,
         diffusion: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/fixtures/diffusion")),
         backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+        seeds: 1,
     };
     let run = run(&options).expect("the bench runs with the bundle");
     let subject = &run.subjects[0];
@@ -168,4 +170,163 @@ fn a_rigged_glb_subject_is_put_into_the_booths_a_pose() {
         bind_hi.x - bind_lo.x
     );
     assert!(lo.y.abs() < 1e-6, "stood on the floor");
+}
+
+/// `seeds: 2` photographs a subject in two booths (the guest the same, the booth not) and the table adds means
+/// and standard deviations; a subject file that cannot be read is a row with its error, and the run goes on;
+/// both protocols' columns are there.
+#[test]
+fn several_booths_per_subject_give_a_spread_and_an_unreadable_subject_is_a_row() {
+    use lifelike_appliance::eval::{across_booths, mean_and_sd};
+    let out = std::env::temp_dir().join(format!("lifelike-eval-booths-{}", std::process::id()));
+    std::fs::create_dir_all(&out).unwrap();
+    let broken = out.join("broken.glb");
+    std::fs::write(&broken, b"glTF\x02\x00\x00\x00 not really").unwrap();
+    let options = EvalOptions {
+        subjects: vec![SubjectSpec::File(broken.clone()), SubjectSpec::Sim(101)],
+        profile: Profile::Small,
+        camera: CameraModel::Webcam720p,
+        out_dir: out.join("run"),
+        label: "booths".into(),
+        geometry: None,
+        signals: lifelike_core::geometry::Signals::default(),
+        texture: None,
+        lighting: lifelike_appliance::eval::LightingChoice::Known,
+        diffusion: None,
+        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+        seeds: 2,
+    };
+    let run = run(&options).expect("an unreadable subject does not stop the run");
+    println!("{}", run.table);
+    let rows: Vec<(&str, usize, bool)> =
+        run.subjects.iter().map(|r| (r.name.as_str(), r.booth, r.error.is_some())).collect();
+    assert_eq!(rows, [("broken", 0, true), ("broken", 1, true), ("sim-101", 0, false), ("sim-101", 1, false)]);
+    let error = run.subjects[0].error.as_deref().unwrap();
+    assert!(error.contains("broken.glb") && error.contains("not a readable glTF file"), "{error}");
+    assert!(run.table.contains("| broken | not scored: "), "{}", run.table);
+
+    // Two booths, one guest: the photographs differ, so the scores do, and the spread is theirs.
+    let (a, b) = (&run.subjects[2], &run.subjects[3]);
+    let chamfer = |r: &lifelike_appliance::eval::SubjectResult| r.methods[0].1.chamfer_cm;
+    assert_ne!(chamfer(a), chamfer(b));
+    let (mean, sd) = mean_and_sd(&[chamfer(a), chamfer(b)]);
+    assert!((mean - 0.5 * (chamfer(a) + chamfer(b))).abs() < 1e-6);
+    assert!((sd - (chamfer(a) - chamfer(b)).abs() / 2f32.sqrt()).abs() < 1e-5, "sample sd of two values");
+    let set = across_booths(&run.subjects, None);
+    assert_eq!(set[0].0, "pipeline");
+    assert!((set[0].1[0].0 - mean).abs() < 1e-5 && (set[0].1[0].1 - sd).abs() < 1e-5, "{:?}", set[0].1[0]);
+    assert!(options.out_dir.join("sim-101").join("input.png").exists());
+    assert!(options.out_dir.join("sim-101-booth1").join("input.png").exists());
+    assert!(run.table.contains("sim-101 (booth 1)") && run.table.contains("### Across 2 booths per subject"));
+
+    // The paper's protocol beside ours: orthographic normals and whole-image PSNR/SSIM, in range.
+    assert!(run.table.contains("### The paper's protocol (ICON's evaluator"));
+    for r in &run.subjects[2..] {
+        for (method, s) in &r.methods {
+            assert!((0.0..=4.0).contains(&s.normal_orthographic) && s.normal_orthographic > 0.0, "{method}: {s:?}");
+            assert!(s.psnr_whole_db.is_finite() && (0.0..=1.0).contains(&s.ssim_whole), "{method}: {s:?}");
+            // The whole image adds background that both renders leave black: more pixels agree than over the
+            // person alone.
+            assert!(s.psnr_whole_db > s.psnr_db && s.ssim_whole > s.ssim, "{method}: {s:?}");
+        }
+    }
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&run.json).unwrap()).unwrap();
+    assert_eq!(json["booths_per_subject"], 2);
+    assert!(json["subjects"][0]["error"].as_str().is_some());
+    assert!(json["across_booths"]["set"][0]["sd"]["chamfer_cm"].as_f64().unwrap() > 0.0);
+}
+
+/// A GLB with its scene's roots put under one new root node turned `degrees` about the vertical.
+fn turned_glb(glb: &[u8], degrees: f32) -> Vec<u8> {
+    let json_len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_len]).unwrap();
+    let scene = json["scene"].as_u64().unwrap_or(0) as usize;
+    let roots = json["scenes"][scene]["nodes"].clone();
+    let nodes = json["nodes"].as_array_mut().unwrap();
+    let half = 0.5 * degrees.to_radians();
+    nodes.push(serde_json::json!({"name": "turn", "rotation": [0.0, half.sin(), 0.0, half.cos()], "children": roots}));
+    let turn = nodes.len() - 1;
+    json["scenes"][scene]["nodes"] = serde_json::json!([turn]);
+    let mut text = serde_json::to_vec(&json).unwrap();
+    while text.len() % 4 != 0 {
+        text.push(b' ');
+    }
+    let rest = &glb[20 + json_len..];
+    let mut out = Vec::new();
+    out.extend(b"glTF");
+    out.extend(2u32.to_le_bytes());
+    out.extend(((12 + 8 + text.len() + rest.len()) as u32).to_le_bytes());
+    out.extend((text.len() as u32).to_le_bytes());
+    out.extend(b"JSON");
+    out.extend(&text);
+    out.extend(rest);
+    out
+}
+
+/// A Mixamo-named rig resting in the T-pose (our own export) that faces -Z in its file is turned to face the
+/// camera before its arms go into the A-pose, its joints come with it by name, and the fit to its photograph is
+/// scored against them: the fit's turn within 5 degrees of the rig's.
+#[test]
+fn a_rig_facing_away_is_turned_to_the_camera_and_the_fit_is_scored_against_its_joints() {
+    use lifelike_appliance::eval::load_subject_file;
+    use lifelike_core::avatar::Avatar;
+    use lifelike_core::body::ShapeParams;
+    let body = BodyModel::load_default().unwrap();
+    let avatar = Avatar::from_shape(&body, &ShapeParams::default(), |_| {
+        lifelike_core::image::LinearImage::new(4, 4, glam::Vec3::new(0.6, 0.45, 0.35))
+    });
+    let dir = std::env::temp_dir().join(format!("lifelike-facing-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let glb = avatar.to_glb("rigged").unwrap();
+    let (facing, away, askew) = (dir.join("facing.glb"), dir.join("away.glb"), dir.join("askew.glb"));
+    std::fs::write(&facing, &glb).unwrap();
+    std::fs::write(&away, turned_glb(&glb, 180.0)).unwrap();
+    std::fs::write(&askew, turned_glb(&glb, 70.0)).unwrap();
+    let reference = load_subject_file(&facing).unwrap();
+    assert!(reference.turned_deg.abs() < 0.01, "our export faces +Z: {}", reference.turned_deg);
+    for (path, turn) in [(&away, 180.0f32), (&askew, 70.0)] {
+        let loaded = load_subject_file(path).unwrap();
+        // Turned back by what the file turned it (180 either way round).
+        let back = (loaded.turned_deg + turn).rem_euclid(360.0);
+        assert!(
+            back < 0.05 || back > 359.95,
+            "{}: turned {} for a {turn} degree file",
+            path.display(),
+            loaded.turned_deg
+        );
+        let worst = loaded
+            .mesh
+            .positions
+            .iter()
+            .zip(&reference.mesh.positions)
+            .map(|(a, b)| a.distance(*b))
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-3, "{}: {worst} m from the file that faces the camera", path.display());
+        let joint = |name: &str| loaded.joints.iter().find(|(n, _)| n == name).map(|(_, p)| *p).unwrap();
+        assert!(joint("LeftHand").x > 0.3 && joint("RightHand").x < -0.3, "the left hand on the camera's right");
+        assert!(joint("Head").y > 1.4 && joint("LeftFoot").y < 0.2);
+    }
+    let options = EvalOptions {
+        subjects: vec![SubjectSpec::File(away.clone())],
+        profile: Profile::Small,
+        camera: CameraModel::Webcam720p,
+        out_dir: dir.join("run"),
+        label: "facing".into(),
+        geometry: None,
+        signals: lifelike_core::geometry::Signals::default(),
+        texture: None,
+        lighting: lifelike_appliance::eval::LightingChoice::Known,
+        diffusion: None,
+        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+        seeds: 1,
+    };
+    let run = run(&options).unwrap();
+    println!("{}", run.table);
+    let fit = run.subjects[0].fit.as_ref().expect("the rig's joints score the fit");
+    println!("fit against the rig: {fit:?}");
+    assert!(fit.joints >= 20, "{} joints matched by name", fit.joints);
+    assert!(fit.turn_error_deg.abs() <= 5.0, "turn error {} degrees", fit.turn_error_deg);
+    // MakeHuman's and the rig's joint rules agree here (the rig is the body's own), so the error is the fit's.
+    assert!(fit.joint_error_cm < 8.0, "joint error {} cm", fit.joint_error_cm);
+    assert!(run.table.contains("### The fit against the subject's own skeleton"));
 }

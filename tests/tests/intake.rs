@@ -530,3 +530,67 @@ fn a_broken_bundle_is_refused_before_any_work_and_named() {
         other => panic!("{other:?}"),
     }
 }
+
+/// `lifelike eval --photos DIR`: every photo of a folder through intake and the reconstruction, what intake saw
+/// and the avatar's turntable per photo, one contact sheet and an HTML index; a refused photo is a row with its
+/// message and the run goes on; files that are not photos are left alone.
+#[test]
+fn a_folder_of_photos_gives_a_contact_sheet_and_an_index() {
+    use lifelike_appliance::eval::photos::{SHEET_ROW_PX, run_photos};
+    let dir = scratch("photo-folder");
+    std::fs::create_dir_all(&dir).unwrap();
+    guest().photo.save(dir.join("a-guest.png")).unwrap();
+    let bytes = jpeg(&guest().photo);
+    let mut cut = bytes[..bytes.len() / 2].to_vec();
+    cut.extend([0xFF, 0xD9]);
+    std::fs::write(dir.join("b-truncated.jpg"), &cut).unwrap();
+    std::fs::write(dir.join("notes.txt"), b"not a photo").unwrap();
+    let out = scratch("photo-run");
+    let sheet = run_photos(&dir, &out, &options()).unwrap();
+    assert_eq!(sheet.rows.len(), 2, "the two photos, not the text file");
+    let (height, notes) = match &sheet.rows[0].outcome {
+        Ok((kind, height, notes)) => {
+            assert!(kind.starts_with("body prior"), "{kind}");
+            (*height, notes)
+        }
+        Err(e) => panic!("the whole guest is refused: {e}"),
+    };
+    assert!((1.2..=2.1).contains(&height), "{height} m");
+    let refused = sheet.rows[1].outcome.as_ref().unwrap_err();
+    assert!(refused.contains("the JPEG data ends before its last rows"), "{refused}");
+
+    // What intake saw: the guest's pixels tinted, the backdrop's left alone (but for the landmarks' marks).
+    let overlay = image::open(sheet.rows[0].dir.join("input_overlay.png")).unwrap().to_rgb8();
+    assert_eq!(overlay.dimensions(), guest().photo.dimensions());
+    let (mut person, mut person_changed, mut backdrop, mut backdrop_changed) = (0, 0, 0, 0);
+    for (i, (a, b)) in overlay.pixels().zip(guest().photo.pixels()).enumerate() {
+        let changed = a != b;
+        if guest().mask[i] {
+            person += 1;
+            person_changed += changed as usize;
+        } else {
+            backdrop += 1;
+            backdrop_changed += changed as usize;
+        }
+    }
+    assert!(person_changed as f64 > 0.95 * person as f64, "{person_changed} of {person} person pixels tinted");
+    assert!((backdrop_changed as f64) < 0.01 * backdrop as f64, "{backdrop_changed} of {backdrop} backdrop pixels");
+    let turntable = image::open(sheet.rows[0].dir.join("turntable.png")).unwrap();
+    assert_eq!((turntable.width(), turntable.height()), (4 * SHEET_ROW_PX, SHEET_ROW_PX));
+
+    // One sheet: a row per photo; an index naming each with its result.
+    let png = image::open(&sheet.sheet).unwrap();
+    assert_eq!(png.height(), 2 * (SHEET_ROW_PX + 4));
+    let scaled_width = (1280.0 * SHEET_ROW_PX as f64 / 720.0).round() as u32;
+    assert_eq!(png.width(), scaled_width + 4 * SHEET_ROW_PX);
+    let html = std::fs::read_to_string(&sheet.index).unwrap();
+    assert!(html.contains("a-guest.png") && html.contains("b-truncated.jpg") && !html.contains("notes.txt"));
+    assert!(html.contains(&format!("{height:.2} m tall")) && html.contains("001-a-guest/turntable.png"), "{html}");
+    assert!(html.contains("the JPEG data ends before its last rows"));
+    assert!(notes.is_empty(), "{notes:?}");
+    // An empty folder is an error that says so.
+    let empty = scratch("photo-folder-empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = run_photos(&empty, &scratch("photo-run-empty"), &options()).err().unwrap();
+    assert!(err.contains("no photos there"), "{err}");
+}

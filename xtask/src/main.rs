@@ -22,8 +22,9 @@ commands:
   bench                run the benchmarks; they print figures and assert nothing
   reconstruct PHOTO --out AVATAR.glb
                        the avatar from any photo of a person (no clean plate: segmentation alone)
-  eval [--set ci|dev] [--subject FILE.glb] [--profile booth|small] [--camera webcam|oak]
+  eval [--set ci|dev] [--subject FILE.glb] [--profile booth|small] [--camera webcam|oak] [--seeds N]
                        score reconstructions of subjects with ground truth (writes out/eval/<set>-<profile>/)
+  eval --photos DIR    real photos through reconstruct: a contact sheet and an HTML index (out/eval/photos/)
   kiosk [--profile small|booth] [--landscape]
                        the kiosk daemon on the simulated camera (stick: out/kiosk-desk/stick/) plus the touchscreen
                        UI in a window: walk through a visit on a desktop

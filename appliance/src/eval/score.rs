@@ -5,8 +5,9 @@ use super::Scores;
 use glam::Vec3;
 use lifelike_core::camera::Camera;
 use lifelike_core::eval::{
-    DEFAULT_PIXELS_PER_DEGREE, EVAL_IMAGE_SIZE, ErrorHeatmap, MIN_SAMPLES, Surface, flip, mask_bounding_box,
-    normal_error, orbit_cameras_framing, psnr, render_normals, ssim, surface_distances, values_for_png,
+    DEFAULT_PIXELS_PER_DEGREE, EVAL_IMAGE_SIZE, ErrorHeatmap, MIN_SAMPLES, PixelBox, Surface, flip, mask_bounding_box,
+    normal_error, orbit_cameras_framing, orbit_cameras_orthographic, psnr, render_normals, ssim, surface_distances,
+    values_for_png,
 };
 use lifelike_core::image::LinearImage;
 use lifelike_core::mesh::SkinnedMesh;
@@ -28,22 +29,36 @@ pub fn views(gt: &SkinnedMesh) -> [Camera; 4] {
     orbit_cameras_framing(lo, hi, EVAL_IMAGE_SIZE).expect("a ground-truth mesh has extent")
 }
 
+/// The same 4 views as ICON's evaluator renders them (orthographic), for the paper's normal error.
+pub fn views_orthographic(gt: &SkinnedMesh) -> [Camera; 4] {
+    let (lo, hi) = gt.bounds();
+    orbit_cameras_orthographic(lo, hi, EVAL_IMAGE_SIZE).expect("a ground-truth mesh has extent")
+}
+
 /// Unlit albedo renders on black: colour metrics compare texture, not lighting.
 pub fn colour_views(mesh: &SkinnedMesh, albedo: &LinearImage, views: &[Camera]) -> Vec<LinearImage> {
     let unlit = Light { direction: Vec3::Z, ambient: 1.0, diffuse: 0.0, background: Vec3::ZERO };
     views.iter().map(|c| shade_textured(mesh, albedo, c, &unlit)).collect()
 }
 
-/// Normal images of the protocol, stored so that their PNGs show the mapped normals.
-pub fn normal_views(mesh: &SkinnedMesh, views: &[Camera; 4]) -> Vec<LinearImage> {
+/// Normal images of the protocol, stored so that their PNGs show the mapped normals. A mesh that cannot be
+/// rendered is an error (scored as black it would read as a bad normal error, not as a broken mesh).
+pub fn normal_views(mesh: &SkinnedMesh, views: &[Camera; 4]) -> Result<Vec<LinearImage>, String> {
     views
         .iter()
-        .map(|c| {
-            render_normals(c, &mesh.positions, &mesh.triangles)
-                .map(|n| values_for_png(&n))
-                .unwrap_or_else(|_| LinearImage::new(c.width, c.height, Vec3::ZERO))
-        })
+        .map(|c| render_normals(c, &mesh.positions, &mesh.triangles).map(|n| values_for_png(&n)).map_err(err))
         .collect()
+}
+
+/// The paper's normal error: the mean over the 4 orthographic views (ICON's evaluator).
+pub fn normal_error_orthographic(gt: &SkinnedMesh, pred: &SkinnedMesh, views: &[Camera; 4]) -> Result<f32, String> {
+    let mut sum = 0.0;
+    for c in views {
+        let a = render_normals(c, &gt.positions, &gt.triangles).map_err(err)?;
+        let b = render_normals(c, &pred.positions, &pred.triangles).map_err(err)?;
+        sum += normal_error(&a, &b).map_err(err)? / 4.0;
+    }
+    Ok(sum)
 }
 
 /// Undoes [`values_for_png`]: the mapped normals themselves.
@@ -73,6 +88,7 @@ pub fn score(
     let d = surface_distances(&gt_surface, &pred_surface, MIN_SAMPLES, 1).map_err(err)?;
 
     let (mut normal, mut psnr_sum, mut ssim_sum, mut flip_sum) = (0.0, 0.0, 0.0, 0.0);
+    let (mut psnr_whole, mut ssim_whole) = (0.0, 0.0);
     let (mut normal_maps, mut flip_maps) = (Vec::new(), Vec::new());
     for k in 0..4 {
         let (a, b) = (mapped_normals(&gt_normals[k]), mapped_normals(&pred_normals[k]));
@@ -86,6 +102,10 @@ pub fn score(
         psnr_sum += psnr(&gt_colour[k], &pred_colour[k], &foreground).map_err(err)?.min(100.0) / 4.0;
         let bbox = mask_bounding_box(&foreground, views[k].width).ok_or("the ground truth is not in view")?;
         ssim_sum += ssim(&gt_colour[k], &pred_colour[k], bbox).map_err(err)? / 4.0;
+        // The paper's protocol: over the whole image, the black background included.
+        let everywhere = vec![true; foreground.len()];
+        psnr_whole += psnr(&gt_colour[k], &pred_colour[k], &everywhere).map_err(err)?.min(100.0) / 4.0;
+        ssim_whole += ssim(&gt_colour[k], &pred_colour[k], PixelBox::whole(&gt_colour[k])).map_err(err)? / 4.0;
         let f = flip(&gt_colour[k], &pred_colour[k], DEFAULT_PIXELS_PER_DEGREE).map_err(err)?;
         flip_sum += f.mean / 4.0;
         flip_maps.push(ErrorHeatmap::UNIT.image(&f.error_map, f.width, f.height).map_err(err)?);
@@ -99,6 +119,9 @@ pub fn score(
             ssim: ssim_sum,
             flip: flip_sum,
             input_psnr_db: 0.0,
+            normal_orthographic: 0.0,
+            psnr_whole_db: psnr_whole,
+            ssim_whole,
         },
         normal_error_maps: normal_maps,
         flip_maps,

@@ -69,10 +69,34 @@ pub fn subject_set(name: &str) -> Option<Vec<SubjectSpec>> {
     }
 }
 
-/// A textured mesh from a glTF/GLB file, all primitives of the default scene merged in world space, stood on the
-/// floor at the booth's spot (lowest point y = 0, centred in x and z). Files with several materials keep the first
-/// base-colour texture for all (the others' UVs would not match it): a documented simplification.
+/// A subject read from a file, as the booth photographs it.
+pub struct FileSubject {
+    pub mesh: SkinnedMesh,
+    pub albedo: LinearImage,
+    /// The turn about the vertical that made a rig face the camera (+Z), degrees (0: it did already, or the file
+    /// has no rig whose legs or shoulders are named as Mixamo names them).
+    pub turned_deg: f32,
+    /// The rig's joints (bone heads) by their names without any `prefix:`, posed, turned and placed as `mesh` is.
+    pub joints: Vec<(String, Vec3)>,
+}
+
+/// The bone name without a namespace prefix (`mixamorig:LeftArm` -> `LeftArm`).
+pub fn bare_bone_name(name: &str) -> &str {
+    name.rsplit(':').next().unwrap_or(name)
+}
+
+/// [`load_subject_file`]'s mesh and albedo.
 pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String> {
+    load_subject_file(path).map(|s| (s.mesh, s.albedo))
+}
+
+/// A textured mesh from a glTF/GLB file, all primitives of the default scene merged in world space, stood on the
+/// floor at the booth's spot (lowest point y = 0, centred in x and z). A rig with Mixamo-named legs or shoulders
+/// is first turned about the vertical to face +Z (a character faces +Z with its left at +X; files that face -Z
+/// would be photographed from behind), then its arms are put into the booth's A-pose. Files with several
+/// materials keep the first base-colour texture for all (the others' UVs would not match it): a documented
+/// simplification.
+pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
     let (doc, buffers, images) =
         gltf::import(path).map_err(|e| format!("{}: not a readable glTF file: {e}", path.display()))?;
     let scene =
@@ -109,12 +133,34 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
         }
     };
     update(&local, &mut world);
-    // The booth's A-pose, for rigs that name their arms as Mixamo does.
     let named = |suffix: &str| {
         doc.nodes()
             .find(|n| n.name().is_some_and(|name| name == suffix || name.ends_with(&format!(":{suffix}"))))
             .map(|n| n.index())
     };
+    // Facing: the left-to-right axis of the legs (or the shoulders, or the upper arms) says where the rig faces;
+    // the scene's roots turn about the vertical until that is +Z. Before the A-pose, whose targets are in the
+    // camera's frame.
+    let facing = [("LeftUpLeg", "RightUpLeg"), ("LeftShoulder", "RightShoulder"), ("LeftArm", "RightArm")]
+        .iter()
+        .find_map(|(l, r)| {
+            let across = world[named(l)?].w_axis.truncate() - world[named(r)?].w_axis.truncate();
+            // front = left x up, in the horizontal plane.
+            let front = Vec3::new(-across.z, 0.0, across.x);
+            (front.length() > 1e-4).then(|| front.x.atan2(front.z))
+        });
+    let turned_deg = match facing {
+        Some(yaw) if yaw.abs() > 1e-4 => {
+            let turn = Mat4::from_rotation_y(-yaw);
+            for root in scene.nodes() {
+                local[root.index()] = turn * local[root.index()];
+            }
+            update(&local, &mut world);
+            -yaw.to_degrees()
+        }
+        _ => 0.0,
+    };
+    // The booth's A-pose, for rigs that name their arms as Mixamo does.
     for (side, sign) in [("Left", 1.0f32), ("Right", -1.0)] {
         let target = Vec3::new(sign * 0.5f32.sqrt(), -(0.5f32.sqrt()), 0.0);
         for (bone, next) in [("Arm", "ForeArm"), ("ForeArm", "Hand")] {
@@ -236,6 +282,18 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
     }
     let offset = Vec3::new(-(lo.x + hi.x) / 2.0, -lo.y, -(lo.z + hi.z) / 2.0);
     positions.iter_mut().for_each(|p| *p += offset);
+    // The joints of the skins in the scene (each node once), placed as the mesh is.
+    let mut joint_nodes: Vec<usize> = doc.skins().flat_map(|skin| skin.joints().map(|j| j.index())).collect();
+    joint_nodes.sort_unstable();
+    joint_nodes.dedup();
+    let joints = joint_nodes
+        .into_iter()
+        .filter(|&j| seen[j])
+        .filter_map(|j| {
+            let name = doc.nodes().nth(j)?.name()?;
+            Some((bare_bone_name(name).to_string(), world[j].w_axis.truncate() + offset))
+        })
+        .collect();
     let normals = vertex_normals(&positions, &triangles);
     let n = positions.len();
     let mesh = SkinnedMesh {
@@ -247,7 +305,12 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
         weights: vec![[1.0, 0.0, 0.0, 0.0]; n],
         source_vertex: vec![0; n],
     };
-    Ok((mesh, albedo.unwrap_or_else(|| LinearImage::new(1, 1, Vec3::splat(0.8)))))
+    Ok(FileSubject {
+        mesh,
+        albedo: albedo.unwrap_or_else(|| LinearImage::new(1, 1, Vec3::splat(0.8))),
+        turned_deg,
+        joints,
+    })
 }
 
 /// The base colour: its texture times its factor, or the factor alone (linear).

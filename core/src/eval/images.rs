@@ -37,6 +37,23 @@ pub fn orbit_cameras_framing(lo: Vec3, hi: Vec3, size: u32) -> Result<[Camera; 4
     Ok(orbit_cameras(0.5 * (lo + hi), distance, size, fov_y_deg))
 }
 
+/// Distance of [`orbit_cameras_orthographic`]'s cameras: far enough that a person's depth (under a metre) changes
+/// the image scale by less than 0.1%, near enough for f32 depths (1 km: 0.06 mm steps).
+pub const ORTHOGRAPHIC_DISTANCE: f32 = 1000.0;
+
+/// The four views as ICON's evaluator (TeCH's Table 1) renders them: orthographic, around the vertical, the
+/// image's half-height the box's bounding-sphere radius with 5% margin. An orthographic view is the limit of a
+/// pinhole far away with the field of view that frames the same size, which is how it is built here, so that
+/// every renderer of the project serves both protocols unchanged.
+pub fn orbit_cameras_orthographic(lo: Vec3, hi: Vec3, size: u32) -> Result<[Camera; 4]> {
+    if !(lo.is_finite() && hi.is_finite()) || (hi - lo).max_element() <= 0.0 {
+        return Err(Error::Invalid(format!("cannot frame the bounds {lo}..{hi}")));
+    }
+    let radius = 0.5 * (hi - lo).length() * 1.05;
+    let fov_y_deg = 2.0 * (radius / ORTHOGRAPHIC_DISTANCE).atan().to_degrees();
+    Ok(orbit_cameras(0.5 * (lo + hi), ORTHOGRAPHIC_DISTANCE, size, fov_y_deg))
+}
+
 /// A normal image: camera-space normals with x right, y up, z towards the viewer, mapped from [-1, 1] to [0, 1],
 /// black where no triangle covers the pixel. Normals are the mesh's area-weighted vertex normals interpolated with
 /// the rasterizer's perspective-correct barycentrics and renormalised (smooth shading, as the reference renders
