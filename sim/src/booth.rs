@@ -6,7 +6,6 @@ use crate::subject::Subject;
 use glam::{Vec2, Vec3};
 use lifelike_core::body::BodyModel;
 use lifelike_core::camera::Camera;
-use lifelike_core::export::glb::AvatarGlb;
 use lifelike_core::frame::{DepthImage, Frame, FrameSource, Intrinsics};
 use lifelike_core::image::{LinearImage, linear_to_srgb};
 use lifelike_core::mesh::SkinnedMesh;
@@ -190,17 +189,7 @@ impl SimulatedBooth {
 
     /// The ground-truth subject as a static textured GLB (posed, dressed mesh in world space).
     pub fn ground_truth_glb(&self) -> lifelike_core::Result<Vec<u8>> {
-        let png = self.albedo.encode_png()?;
-        AvatarGlb {
-            name: "ground-truth-subject",
-            mesh: &self.mesh,
-            skeleton: None,
-            albedo_png: &png,
-            clips: &[],
-            rights: &Default::default(),
-            vrm: None,
-        }
-        .to_bytes()
+        lifelike_core::export::glb::static_mesh_glb("ground-truth-subject", &self.mesh, &self.albedo)
     }
 
     fn ray(&self, pixel: Vec2) -> Vec3 {

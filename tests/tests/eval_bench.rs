@@ -236,17 +236,11 @@ fn several_booths_per_subject_give_a_spread_and_an_unreadable_subject_is_a_row()
     assert!(json["across_booths"]["set"][0]["sd"]["chamfer_cm"].as_f64().unwrap() > 0.0);
 }
 
-/// A GLB with its scene's roots put under one new root node turned `degrees` about the vertical.
-fn turned_glb(glb: &[u8], degrees: f32) -> Vec<u8> {
+/// A GLB with its JSON chunk edited by `edit` (the binary chunk as it was).
+fn with_edited_json(glb: &[u8], edit: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
     let json_len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
     let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_len]).unwrap();
-    let scene = json["scene"].as_u64().unwrap_or(0) as usize;
-    let roots = json["scenes"][scene]["nodes"].clone();
-    let nodes = json["nodes"].as_array_mut().unwrap();
-    let half = 0.5 * degrees.to_radians();
-    nodes.push(serde_json::json!({"name": "turn", "rotation": [0.0, half.sin(), 0.0, half.cos()], "children": roots}));
-    let turn = nodes.len() - 1;
-    json["scenes"][scene]["nodes"] = serde_json::json!([turn]);
+    edit(&mut json);
     let mut text = serde_json::to_vec(&json).unwrap();
     while text.len() % 4 != 0 {
         text.push(b' ');
@@ -261,6 +255,21 @@ fn turned_glb(glb: &[u8], degrees: f32) -> Vec<u8> {
     out.extend(&text);
     out.extend(rest);
     out
+}
+
+/// A GLB with its scene's roots put under one new root node turned `degrees` about the vertical.
+fn turned_glb(glb: &[u8], degrees: f32) -> Vec<u8> {
+    with_edited_json(glb, |json| {
+        let scene = json["scene"].as_u64().unwrap_or(0) as usize;
+        let roots = json["scenes"][scene]["nodes"].clone();
+        let nodes = json["nodes"].as_array_mut().unwrap();
+        let half = 0.5 * degrees.to_radians();
+        nodes.push(
+            serde_json::json!({"name": "turn", "rotation": [0.0, half.sin(), 0.0, half.cos()], "children": roots}),
+        );
+        let turn = nodes.len() - 1;
+        json["scenes"][scene]["nodes"] = serde_json::json!([turn]);
+    })
 }
 
 /// A Mixamo-named rig resting in the T-pose (our own export) that faces -Z in its file is turned to face the
@@ -329,4 +338,59 @@ fn a_rig_facing_away_is_turned_to_the_camera_and_the_fit_is_scored_against_its_j
     // MakeHuman's and the rig's joint rules agree here (the rig is the body's own), so the error is the fit's.
     assert!(fit.joint_error_cm < 8.0, "joint error {} cm", fit.joint_error_cm);
     assert!(run.table.contains("### The fit against the subject's own skeleton"));
+}
+
+/// A rig whose arms rest folded forward (not the T-pose or A-pose a loader might expect) is still put into the
+/// booth's A-pose: the loader aims each arm bone in the camera's frame, whatever its rest. Checked on the posed
+/// mesh as the camera sees it: the hands out to the sides, 45 degrees down, level with the body in depth.
+#[test]
+fn a_rig_with_its_arms_folded_forward_is_put_into_the_a_pose() {
+    use lifelike_appliance::eval::load_subject_file;
+    use lifelike_core::avatar::Avatar;
+    use lifelike_core::body::ShapeParams;
+    let body = BodyModel::load_default().unwrap();
+    let avatar = Avatar::from_shape(&body, &ShapeParams::default(), |_| {
+        lifelike_core::image::LinearImage::new(4, 4, glam::Vec3::ONE)
+    });
+    let glb = avatar.to_glb("rigged").unwrap();
+    // Both upper arms turned 80 degrees about their parent's vertical-ish axis: the arms reach forward.
+    let folded = with_edited_json(&glb, |json| {
+        for node in json["nodes"].as_array_mut().unwrap() {
+            let name = node["name"].as_str().unwrap_or("").to_string();
+            if name.ends_with("LeftArm") || name.ends_with("RightArm") {
+                let r: Vec<f32> =
+                    node["rotation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
+                let fold = glam::Quat::from_rotation_y(if name.ends_with("LeftArm") { -1.4 } else { 1.4 });
+                let q = fold * glam::Quat::from_xyzw(r[0], r[1], r[2], r[3]);
+                node["rotation"] = serde_json::json!([q.x, q.y, q.z, q.w]);
+            }
+        }
+    });
+    let dir = std::env::temp_dir().join(format!("lifelike-folded-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (plain_path, folded_path) = (dir.join("plain.glb"), dir.join("folded.glb"));
+    std::fs::write(&plain_path, &glb).unwrap();
+    std::fs::write(&folded_path, &folded).unwrap();
+    let (plain, folded) = (load_subject_file(&plain_path).unwrap(), load_subject_file(&folded_path).unwrap());
+    let joint = |s: &lifelike_appliance::eval::FileSubject, name: &str| {
+        s.joints.iter().find(|(n, _)| n == name).map(|(_, p)| *p).unwrap()
+    };
+    for side in ["Left", "Right"] {
+        let (shoulder, hand) = (joint(&folded, &format!("{side}Arm")), joint(&folded, &format!("{side}Hand")));
+        let arm = hand - shoulder;
+        let down = (-arm.y / arm.length()).asin().to_degrees();
+        assert!((down - 45.0).abs() < 3.0, "{side} arm {down} degrees below horizontal");
+        assert!(arm.z.abs() < 0.03, "{side} hand {} m in front of its shoulder", arm.z);
+        assert!(hand.distance(joint(&plain, &format!("{side}Hand"))) < 0.01, "{side} hand as the unfolded rig's");
+    }
+    // As the camera sees it: arms out to the sides, not reaching at it. The arms' twist about their own axis is
+    // the rig's (an A-pose does not fix it), so the hands may turn; the extents only bound that.
+    let extent = |s: &lifelike_appliance::eval::FileSubject| {
+        let (lo, hi) = s.mesh.bounds();
+        hi - lo
+    };
+    let (f, p) = (extent(&folded), extent(&plain));
+    println!("extent folded {f}, unfolded {p}");
+    assert!(f.x > p.x - 0.02, "narrower: {} vs {}", f.x, p.x);
+    assert!(f.z < p.z + 0.05, "deeper: {} vs {}", f.z, p.z);
 }

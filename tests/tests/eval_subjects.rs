@@ -202,3 +202,137 @@ fn a_file_subjects_seed_comes_from_its_name_not_its_place() {
     // Clear of the simulated guests' seeds (sets use 101-210).
     assert!(forward.iter().all(|&s| s >= 1_000_000));
 }
+
+/// A file of two materials (a textured body and a plain-coloured garment, say) is scored with each primitive's
+/// own colour: both materials go into one atlas and each primitive's UVs into its material's cell.
+#[test]
+fn each_primitive_keeps_its_own_material() {
+    let (mut json, mut bin) = fixture(QUAD, 1, 2, 4);
+    // Material 0: a 2x2 texture, red on the left, green on the right; material 1: blue, no texture.
+    let texture =
+        image::RgbImage::from_fn(2, 2, |x, _| if x == 0 { image::Rgb([255, 0, 0]) } else { image::Rgb([0, 255, 0]) });
+    let mut png = Vec::new();
+    texture.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let png_offset = bin.len();
+    bin.extend(&png);
+    json["buffers"][0]["byteLength"] = json!(bin.len());
+    json["bufferViews"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"buffer": 0, "byteOffset": png_offset, "byteLength": png.len()}));
+    json["images"] = json!([{"bufferView": 6, "mimeType": "image/png"}]);
+    json["samplers"] = json!([{"magFilter": 9728, "minFilter": 9728}]);
+    json["textures"] = json!([{"source": 0, "sampler": 0}]);
+    json["materials"] = json!([
+        {"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}},
+        {"pbrMetallicRoughness": {"baseColorFactor": [0.0, 0.0, 1.0, 1.0]}}
+    ]);
+    let primitive = json["meshes"][0]["primitives"][0].clone();
+    let mut textured = primitive.clone();
+    textured["material"] = json!(0);
+    let mut plain = primitive;
+    plain["material"] = json!(1);
+    json["meshes"][0]["primitives"] = json!([textured, plain]);
+    let (mesh, albedo) = load_mesh_file(&write("two-materials.glb", &json, &bin)).unwrap();
+    assert_eq!(mesh.positions.len(), 8);
+    assert_eq!((albedo.width / albedo.height, albedo.width % albedo.height), (2, 0), "two cells side by side");
+    let colour = |v: usize| albedo.sample(mesh.uvs[v]);
+    let near = |a: glam::Vec3, b: glam::Vec3| (a - b).length() < 0.02;
+    // The textured primitive: u = 0 on the red side, u = 1 on the green side; the plain one blue everywhere.
+    for v in [0, 3] {
+        assert!(near(colour(v), glam::Vec3::X), "vertex {v}: {}", colour(v));
+    }
+    for v in [1, 2] {
+        assert!(near(colour(v), glam::Vec3::Y), "vertex {v}: {}", colour(v));
+    }
+    for v in 4..8 {
+        assert!(near(colour(v), glam::Vec3::Z), "vertex {v}: {}", colour(v));
+    }
+    // One material: its own image and the UVs as written.
+    let (one, one_albedo) =
+        load_mesh_file(&write("one-material.glb", &fixture(QUAD, 1, 2, 4).0, &fixture(QUAD, 1, 2, 4).1)).unwrap();
+    assert_eq!(one.uvs[2], glam::Vec2::new(1.0, 1.0));
+    assert_eq!((one_albedo.width, one_albedo.height), (1, 1));
+}
+
+/// KHR_mesh_quantization (gltfpack's default output): 16-bit normalized positions placed by their node's scale
+/// and translation, 16-bit texture coordinates scaled back by KHR_texture_transform; read as the float file is.
+/// An extension the loader cannot read (meshopt compression) is an error naming the file and the extension.
+#[test]
+fn a_quantized_subject_reads_as_its_float_original() {
+    let quantize = |v: f32| (v.clamp(0.0, 1.0) * 65535.0).round() as u16;
+    // The QUAD as fractions of its box (x: -0.3..0.3, y: 0..1.7, z: 0..0.1), 8-byte stride (6 bytes + padding).
+    let mut bin = Vec::new();
+    for p in QUAD {
+        for (v, (lo, extent)) in p.iter().zip([(-0.3f32, 0.6f32), (0.0, 1.7), (0.0, 0.1)]) {
+            bin.extend(quantize((v - lo) / extent).to_le_bytes());
+        }
+        bin.extend([0, 0]);
+    }
+    let uv_offset = bin.len();
+    // UVs stored at half size; the texture transform's scale 2 restores them.
+    for uv in [[0.0f32, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]] {
+        for v in uv {
+            bin.extend(quantize(v / 2.0).to_le_bytes());
+        }
+    }
+    let index_offset = bin.len();
+    for i in [0u16, 1, 2, 0, 2, 3] {
+        bin.extend(i.to_le_bytes());
+    }
+    let texture = image::RgbImage::from_pixel(2, 2, image::Rgb([200, 100, 50]));
+    let mut png = Vec::new();
+    texture.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+    let png_offset = bin.len();
+    bin.extend(&png);
+    let json = json!({
+        "asset": {"version": "2.0"},
+        "extensionsUsed": ["KHR_mesh_quantization", "KHR_texture_transform"],
+        "extensionsRequired": ["KHR_mesh_quantization", "KHR_texture_transform"],
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "translation": [-0.3, 0.0, 0.0], "scale": [0.6, 1.7, 0.1]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2, "material": 0}]}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0,
+            "extensions": {"KHR_texture_transform": {"scale": [2.0, 2.0]}}}}}],
+        "textures": [{"source": 0}],
+        "images": [{"bufferView": 3, "mimeType": "image/png"}],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": uv_offset, "byteStride": 8},
+            {"buffer": 0, "byteOffset": uv_offset, "byteLength": index_offset - uv_offset},
+            {"buffer": 0, "byteOffset": index_offset, "byteLength": 12},
+            {"buffer": 0, "byteOffset": png_offset, "byteLength": png.len()}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5123, "normalized": true, "count": 4, "type": "VEC3",
+             "min": [0, 0, 0], "max": [65535, 65535, 65535]},
+            {"bufferView": 1, "componentType": 5123, "normalized": true, "count": 4, "type": "VEC2"},
+            {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"}
+        ]
+    });
+    let (quantized, albedo) = load_mesh_file(&write("quantized.glb", &json, &bin)).unwrap();
+    let (float, _) = {
+        let (json, bin) = fixture(QUAD, 1, 2, 4);
+        load_mesh_file(&write("float.glb", &json, &bin)).unwrap()
+    };
+    for (q, f) in quantized.positions.iter().zip(&float.positions) {
+        assert!(q.distance(*f) < 1e-4, "{q} vs {f}");
+    }
+    for (q, f) in quantized.uvs.iter().zip(&float.uvs) {
+        assert!(q.distance(*f) < 1e-4, "uv {q} vs {f}");
+    }
+    assert_eq!((albedo.width, albedo.height), (2, 2));
+
+    // Meshopt compression is not decoded: a clear error, not a crash or a blank subject.
+    let mut json = json;
+    json["extensionsRequired"] = json!(["EXT_meshopt_compression"]);
+    json["extensionsUsed"] = json!(["EXT_meshopt_compression"]);
+    let path = write("meshopt.glb", &json, &bin);
+    let err = load_err(&path);
+    assert!(err.starts_with(&format!("{}: not a readable glTF file", path.display())), "{err}");
+    assert!(err.contains("EXT_meshopt_compression"), "{err}");
+}

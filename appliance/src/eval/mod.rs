@@ -512,18 +512,7 @@ fn evaluate(
     }
     // Both meshes in the booth frame, for re-scoring with any other tool.
     let static_glb = |mesh: &SkinnedMesh, albedo: &LinearImage, name: &str| -> Result<Vec<u8>, String> {
-        let png = albedo.encode_png().map_err(|e| e.to_string())?;
-        lifelike_core::export::glb::AvatarGlb {
-            name,
-            mesh,
-            skeleton: None,
-            albedo_png: &png,
-            clips: &[],
-            rights: &Default::default(),
-            vrm: None,
-        }
-        .to_bytes()
-        .map_err(|e| e.to_string())
+        lifelike_core::export::glb::static_mesh_glb(name, mesh, albedo).map_err(|e| e.to_string())
     };
     write(&dir.join("ground_truth.glb"), &static_glb(truth.mesh, truth.albedo, "ground truth")?)?;
     write(&dir.join("pipeline.glb"), &static_glb(&methods[0].1.0, &methods[0].1.1, "pipeline")?)?;

@@ -91,14 +91,11 @@ pub fn load_mesh_file(path: &Path) -> Result<(SkinnedMesh, LinearImage), String>
 }
 
 /// A textured mesh from a glTF/GLB file, all primitives of the default scene merged in world space, stood on the
-/// floor at the booth's spot (lowest point y = 0, centred in x and z). A rig with Mixamo-named legs or shoulders
+/// floor at the booth's spot (lowest point y = 0, centred in x and z), coloured by [`material_atlas`]. A rig with Mixamo-named legs or shoulders
 /// is first turned about the vertical to face +Z (a character faces +Z with its left at +X; files that face -Z
-/// would be photographed from behind), then its arms are put into the booth's A-pose. Files with several
-/// materials keep the first base-colour texture for all (the others' UVs would not match it): a documented
-/// simplification.
+/// would be photographed from behind), then its arms are put into the booth's A-pose.
 pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
-    let (doc, buffers, images) =
-        gltf::import(path).map_err(|e| format!("{}: not a readable glTF file: {e}", path.display()))?;
+    let (doc, buffers, images) = import(path)?;
     let scene =
         doc.default_scene().or_else(|| doc.scenes().next()).ok_or_else(|| format!("{}: no scene", path.display()))?;
     let mut local: Vec<Mat4> = doc.nodes().map(|n| Mat4::from_cols_array_2d(&n.transform().matrix())).collect();
@@ -178,7 +175,10 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
         }
     }
     let (mut positions, mut uvs, mut triangles) = (Vec::new(), Vec::new(), Vec::new());
-    let mut albedo: Option<LinearImage> = None;
+    // The materials in the order first used (by index; None: glTF's default material) with their base colour and
+    // texture wrapping, and each primitive's material and the range of its vertices.
+    let mut materials: Vec<(Option<usize>, BaseColour)> = Vec::new();
+    let mut primitive_materials: Vec<(usize, std::ops::Range<usize>)> = Vec::new();
     for &index in &order {
         let node = doc.nodes().nth(index).unwrap();
         let Some(mesh) = node.mesh() else { continue };
@@ -208,9 +208,13 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
                 continue;
             }
             let reader = primitive.reader(|b| Some(&buffers[b.index()]));
-            let Some(p) = reader.read_positions() else { continue };
-            let local: Vec<Vec3> = p.map(Vec3::from).collect();
             let what = format!("{}: mesh {} primitive {}", path.display(), mesh.index(), primitive.index());
+            let Some(p) = primitive.get(&gltf::Semantic::Positions) else { continue };
+            let local: Vec<Vec3> = accessor_f32(&p, &buffers, 3)
+                .map_err(|e| format!("{what}: POSITION: {e}"))?
+                .into_iter()
+                .map(|v| Vec3::from_slice(&v))
+                .collect();
             let placed: Vec<Vec3> = match (&skinning, reader.read_joints(0), reader.read_weights(0)) {
                 (Some(matrices), Some(joints), Some(weights)) => {
                     let (joints, weights): (Vec<[u16; 4]>, Vec<[f32; 4]>) =
@@ -242,9 +246,14 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
             let base = positions.len() as u32;
             let n = placed.len();
             positions.extend(placed);
-            match reader.read_tex_coords(0) {
+            match primitive.get(&gltf::Semantic::TexCoords(0)) {
                 Some(t) => {
-                    let t: Vec<Vec2> = t.into_f32().map(Vec2::from).collect();
+                    let transform = uv_transform(&primitive.material());
+                    let t: Vec<Vec2> = accessor_f32(&t, &buffers, 2)
+                        .map_err(|e| format!("{what}: TEXCOORD_0: {e}"))?
+                        .into_iter()
+                        .map(|uv| transform.transform_point2(Vec2::new(uv[0], uv[1])))
+                        .collect();
                     if t.len() != n {
                         return Err(format!("{what}: {} TEXCOORD_0 values for {n} positions", t.len()));
                     }
@@ -257,9 +266,15 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
                 None => (0..n as u32).collect(),
             };
             triangles.extend(indices.chunks_exact(3).map(|t| [base + t[0], base + t[1], base + t[2]]));
-            if albedo.is_none() {
-                albedo = Some(material_albedo(&primitive.material(), &images));
-            }
+            let material = primitive.material();
+            let k = match materials.iter().position(|(m, _)| *m == material.index()) {
+                Some(k) => k,
+                None => {
+                    materials.push((material.index(), base_colour(&material, &images)));
+                    materials.len() - 1
+                }
+            };
+            primitive_materials.push((k, base as usize..base as usize + n));
         }
     }
     if triangles.is_empty() {
@@ -294,6 +309,7 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
             Some((bare_bone_name(name).to_string(), world[j].w_axis.truncate() + offset))
         })
         .collect();
+    let albedo = material_atlas(&materials, &primitive_materials, &mut uvs);
     let normals = vertex_normals(&positions, &triangles);
     let n = positions.len();
     let mesh = SkinnedMesh {
@@ -305,12 +321,212 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
         weights: vec![[1.0, 0.0, 0.0, 0.0]; n],
         source_vertex: vec![0; n],
     };
-    Ok(FileSubject {
-        mesh,
-        albedo: albedo.unwrap_or_else(|| LinearImage::new(1, 1, Vec3::splat(0.8))),
-        turned_deg,
-        joints,
-    })
+    Ok(FileSubject { mesh, albedo, turned_deg, joints })
+}
+
+/// Extensions a subject file may require beyond what the glTF reader knows: KHR_mesh_quantization only widens the
+/// component types of vertex attributes, which [`accessor_f32`] reads.
+const READ_HERE: [&str; 1] = ["KHR_mesh_quantization"];
+
+/// The document, buffers and images of a glTF or GLB file; a file that requires KHR_mesh_quantization is read too
+/// (the requirement taken off before the reader validates it).
+fn import(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>, Vec<gltf::image::Data>), String> {
+    let unreadable = |e: &dyn std::fmt::Display| format!("{}: not a readable glTF file: {e}", path.display());
+    let bytes = std::fs::read(path).map_err(|e| unreadable(&e))?;
+    let gltf = match gltf::Gltf::from_slice(&bytes) {
+        Ok(gltf) => gltf,
+        Err(first) => {
+            let (json, blob) = split_glb(&bytes).ok_or_else(|| unreadable(&first))?;
+            let mut root: serde_json::Value = serde_json::from_slice(json).map_err(|_| unreadable(&first))?;
+            let required = root.get_mut("extensionsRequired").and_then(|r| r.as_array_mut());
+            let Some(required) = required.filter(|r| r.iter().any(|e| READ_HERE.contains(&e.as_str().unwrap_or(""))))
+            else {
+                return Err(unreadable(&first));
+            };
+            required.retain(|e| !READ_HERE.contains(&e.as_str().unwrap_or("")));
+            let json = serde_json::to_vec(&root).map_err(|e| unreadable(&e))?;
+            let document = gltf::Gltf::from_slice(&json).map_err(|e| unreadable(&e))?.document;
+            gltf::Gltf { document, blob: blob.map(<[u8]>::to_vec) }
+        }
+    };
+    let base = path.parent();
+    let buffers = gltf::import_buffers(&gltf.document, base, gltf.blob).map_err(|e| unreadable(&e))?;
+    let images = gltf::import_images(&gltf.document, base, &buffers).map_err(|e| unreadable(&e))?;
+    Ok((gltf.document, buffers, images))
+}
+
+/// A GLB's JSON and binary chunks, or a glTF file's JSON alone.
+fn split_glb(bytes: &[u8]) -> Option<(&[u8], Option<&[u8]>)> {
+    if !bytes.starts_with(b"glTF") {
+        return Some((bytes, None));
+    }
+    let chunk = |at: usize| -> Option<(&[u8], &[u8; 4], usize)> {
+        let len = u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?) as usize;
+        let kind: &[u8; 4] = bytes.get(at + 4..at + 8)?.try_into().ok()?;
+        Some((bytes.get(at + 8..at + 8 + len)?, kind, at + 8 + len))
+    };
+    let (json, kind, next) = chunk(12)?;
+    if kind != b"JSON" {
+        return None;
+    }
+    let bin = chunk(next).filter(|(_, kind, _)| *kind == b"BIN\0").map(|(data, _, _)| data);
+    Some((json, bin))
+}
+
+/// An accessor's values as f32, `width` per element: any component type, normalized (KHR_mesh_quantization's
+/// int8/uint8/int16/uint16 as the glTF spec maps them to [-1, 1] or [0, 1]) or not, sparse substitutions applied.
+fn accessor_f32(
+    accessor: &gltf::Accessor,
+    buffers: &[gltf::buffer::Data],
+    width: usize,
+) -> Result<Vec<Vec<f32>>, String> {
+    use gltf::accessor::DataType;
+    let components = accessor.dimensions().multiplicity();
+    if components != width {
+        return Err(format!("{components} components per element where {width} are expected"));
+    }
+    let (kind, normalized, count) = (accessor.data_type(), accessor.normalized(), accessor.count());
+    let size = kind.size();
+    let value = |bytes: &[u8]| -> f32 {
+        let raw = match kind {
+            DataType::I8 => bytes[0] as i8 as f32,
+            DataType::U8 => bytes[0] as f32,
+            DataType::I16 => i16::from_le_bytes([bytes[0], bytes[1]]) as f32,
+            DataType::U16 => u16::from_le_bytes([bytes[0], bytes[1]]) as f32,
+            DataType::U32 => u32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]) as f32,
+            DataType::F32 => return f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]),
+        };
+        match (normalized, kind) {
+            (true, DataType::I8) => (raw / 127.0).max(-1.0),
+            (true, DataType::U8) => raw / 255.0,
+            (true, DataType::I16) => (raw / 32767.0).max(-1.0),
+            (true, DataType::U16) => raw / 65535.0,
+            _ => raw,
+        }
+    };
+    // One element at `at` of `data` (`stride` apart), checked against the data's end.
+    let element = |data: &[u8], at: usize| -> Result<Vec<f32>, String> {
+        let bytes = data.get(at..at + components * size).ok_or("the accessor runs past its buffer view")?;
+        Ok(bytes.chunks_exact(size).map(value).collect())
+    };
+    let mut out = match accessor.view() {
+        None => vec![vec![0.0; components]; count],
+        Some(view) => {
+            let data = &buffers[view.buffer().index()].0;
+            let data =
+                data.get(view.offset()..view.offset() + view.length()).ok_or("the buffer view runs past its buffer")?;
+            let stride = view.stride().unwrap_or(components * size);
+            (0..count).map(|i| element(data, accessor.offset() + i * stride)).collect::<Result<_, _>>()?
+        }
+    };
+    if let Some(sparse) = accessor.sparse() {
+        let indices_view = sparse.indices().view();
+        let index_data = &buffers[indices_view.buffer().index()].0[indices_view.offset()..][..indices_view.length()];
+        let index_size = match sparse.indices().index_type() {
+            gltf::accessor::sparse::IndexType::U8 => 1,
+            gltf::accessor::sparse::IndexType::U16 => 2,
+            gltf::accessor::sparse::IndexType::U32 => 4,
+        };
+        let values_view = sparse.values().view();
+        let value_data = &buffers[values_view.buffer().index()].0[values_view.offset()..][..values_view.length()];
+        for k in 0..sparse.count() {
+            let at = sparse.indices().offset() + k * index_size;
+            let b = index_data.get(at..at + index_size).ok_or("sparse indices run past their view")?;
+            let mut index = [0u8; 4];
+            index[..index_size].copy_from_slice(b);
+            let index = u32::from_le_bytes(index) as usize;
+            let slot = out.get_mut(index).ok_or("a sparse index past the accessor's count")?;
+            *slot = element(value_data, sparse.values().offset() + k * components * size)?;
+        }
+    }
+    Ok(out)
+}
+
+/// The base colour texture's KHR_texture_transform (offset, rotation, scale), as quantized texture coordinates
+/// come with; identity without one.
+fn uv_transform(material: &gltf::Material) -> glam::Affine2 {
+    let Some(t) = material.pbr_metallic_roughness().base_color_texture().and_then(|i| i.texture_transform()) else {
+        return glam::Affine2::IDENTITY;
+    };
+    let (offset, rotation, scale) = (Vec2::from(t.offset()), t.rotation(), Vec2::from(t.scale()));
+    // The extension's matrix: translation * rotation * scale, its rotation's columns (cos, sin), (-sin, cos).
+    let (sin, cos) = rotation.sin_cos();
+    let rotate = glam::Mat2::from_cols(Vec2::new(cos, sin), Vec2::new(-sin, cos));
+    glam::Affine2::from_mat2_translation(rotate * glam::Mat2::from_diagonal(scale), offset)
+}
+
+/// Side of the largest atlas [`material_atlas`] builds for a file of several materials, pixels.
+pub const MATERIAL_ATLAS_PX: u32 = 2048;
+
+/// One base-colour image for the whole subject. One material: its own image, UVs as they are. Several (a body,
+/// its clothes and its hair, say): each material's base colour scaled into a square cell of a grid (cells of
+/// the largest texture's size, the atlas at most [`MATERIAL_ATLAS_PX`] a side) and each primitive's UVs moved
+/// into its material's cell, wrapped as its sampler says (repeat, mirrored repeat or clamp) and kept half a
+/// texel inside the cell so bilinear sampling never reads a neighbour. A triangle whose UVs cross a repeat
+/// boundary is sampled across its cell instead of wrapping: the one approximation.
+fn material_atlas(
+    materials: &[(Option<usize>, BaseColour)],
+    primitives: &[(usize, std::ops::Range<usize>)],
+    uvs: &mut [Vec2],
+) -> LinearImage {
+    match materials {
+        [] => return LinearImage::new(1, 1, Vec3::splat(0.8)),
+        [(_, only)] => return only.albedo.clone(),
+        _ => {}
+    }
+    let count = materials.len() as u32;
+    let columns = (count as f32).sqrt().ceil() as u32;
+    let rows = count.div_ceil(columns);
+    let largest = materials.iter().map(|(_, c)| c.albedo.width.max(c.albedo.height)).max().unwrap_or(1);
+    let cell = largest.min(MATERIAL_ATLAS_PX / columns).max(4);
+    let mut atlas = LinearImage::new(columns * cell, rows * cell, Vec3::splat(0.8));
+    for (k, (_, BaseColour { albedo, .. })) in materials.iter().enumerate() {
+        let (cx, cy) = (k as u32 % columns * cell, k as u32 / columns * cell);
+        for y in 0..cell {
+            for x in 0..cell {
+                let uv = Vec2::new((x as f32 + 0.5) / cell as f32, (y as f32 + 0.5) / cell as f32);
+                atlas.pixels[((cy + y) * atlas.width + cx + x) as usize] = albedo.sample(uv);
+            }
+        }
+    }
+    // Coordinates in [0, 1] stay as they are (1 is the far edge, not the near one again).
+    let wrap = |mode: gltf::texture::WrappingMode, t: f32| match mode {
+        _ if (0.0..=1.0).contains(&t) => t,
+        gltf::texture::WrappingMode::Repeat => t.rem_euclid(1.0),
+        gltf::texture::WrappingMode::MirroredRepeat => {
+            let t = t.rem_euclid(2.0);
+            if t > 1.0 { 2.0 - t } else { t }
+        }
+        gltf::texture::WrappingMode::ClampToEdge => t.clamp(0.0, 1.0),
+    };
+    let inset = 0.5 / cell as f32;
+    for (k, range) in primitives {
+        let k = *k as u32;
+        let (cx, cy) = ((k % columns) as f32, (k / columns) as f32);
+        let (ws, wt) = materials[k as usize].1.wrap;
+        for uv in &mut uvs[range.clone()] {
+            let local = Vec2::new(wrap(ws, uv.x), wrap(wt, uv.y)).clamp(Vec2::splat(inset), Vec2::splat(1.0 - inset));
+            *uv = Vec2::new((cx + local.x) / columns as f32, (cy + local.y) / rows as f32);
+        }
+    }
+    atlas
+}
+
+/// A material's base colour and how its texture wraps (s, t).
+struct BaseColour {
+    albedo: LinearImage,
+    wrap: (gltf::texture::WrappingMode, gltf::texture::WrappingMode),
+}
+
+fn base_colour(material: &gltf::Material, images: &[gltf::image::Data]) -> BaseColour {
+    let wrap = material
+        .pbr_metallic_roughness()
+        .base_color_texture()
+        .map(|t| t.texture().sampler())
+        .map_or((gltf::texture::WrappingMode::Repeat, gltf::texture::WrappingMode::Repeat), |s| {
+            (s.wrap_s(), s.wrap_t())
+        });
+    BaseColour { albedo: material_albedo(material, images), wrap }
 }
 
 /// The base colour: its texture times its factor, or the factor alone (linear).

@@ -250,6 +250,14 @@ fn exact_weights(w: [f32; 4]) -> [f32; 4] {
     out
 }
 
+/// A static textured mesh as GLB (no skeleton, no clips, default rights): ground truths and scored meshes, for
+/// looking at and re-scoring with other tools.
+pub fn static_mesh_glb(name: &str, mesh: &SkinnedMesh, albedo: &crate::image::LinearImage) -> Result<Vec<u8>> {
+    let png = albedo.encode_png()?;
+    AvatarGlb { name, mesh, skeleton: None, albedo_png: &png, clips: &[], rights: &Rights::default(), vrm: None }
+        .to_bytes()
+}
+
 impl AvatarGlb<'_> {
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let mesh = self.mesh;
