@@ -5,6 +5,24 @@ use lifelike_appliance::eval::{EvalOptions, Profile, SubjectSpec, run, subject_s
 use lifelike_core::body::BodyModel;
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 
+/// What these tests start from: the small profile, the webcam, the known light, the CPU, no bundle, one booth.
+fn small_options(subjects: Vec<SubjectSpec>, out_dir: std::path::PathBuf, label: &str, stages: bool) -> EvalOptions {
+    EvalOptions {
+        subjects,
+        profile: Profile::Small,
+        camera: CameraModel::Webcam720p,
+        out_dir,
+        label: label.into(),
+        geometry: if stages { lifelike_core::geometry::GeometryProfile::named("ci") } else { None },
+        signals: lifelike_core::geometry::Signals::default(),
+        texture: if stages { lifelike_core::texture::TextureProfile::named("ci") } else { None },
+        lighting: lifelike_appliance::eval::LightingChoice::Known,
+        diffusion: None,
+        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+        seeds: 1,
+    }
+}
+
 #[test]
 fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
     let out = std::env::temp_dir().join(format!("lifelike-eval-{}", std::process::id()));
@@ -19,20 +37,7 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
     let mut subjects = subject_set("ci").unwrap();
     assert_eq!(subjects.len(), 2);
     subjects.push(SubjectSpec::File(glb));
-    let options = EvalOptions {
-        subjects,
-        profile: Profile::Small,
-        camera: CameraModel::Webcam720p,
-        out_dir: out.join("run"),
-        label: "ci".into(),
-        geometry: lifelike_core::geometry::GeometryProfile::named("ci"),
-        signals: lifelike_core::geometry::Signals::default(),
-        texture: lifelike_core::texture::TextureProfile::named("ci"),
-        lighting: lifelike_appliance::eval::LightingChoice::Known,
-        diffusion: None,
-        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
-        seeds: 1,
-    };
+    let options = small_options(subjects, out.join("run"), "ci", true);
     let run = run(&options).expect("the bench runs");
     println!("{}", run.table);
     assert_eq!(run.subjects.len(), 3);
@@ -111,18 +116,8 @@ fn the_ci_set_and_a_glb_subject_are_scored_with_the_papers_metrics() {
 fn with_a_diffusion_bundle_the_bench_reports_its_sds_steps_and_the_person_mask() {
     let out = std::env::temp_dir().join(format!("lifelike-eval-sds-{}", std::process::id()));
     let options = EvalOptions {
-        subjects: vec![SubjectSpec::Sim(101)],
-        profile: Profile::Small,
-        camera: CameraModel::Webcam720p,
-        out_dir: out.clone(),
-        label: "sds".into(),
-        geometry: lifelike_core::geometry::GeometryProfile::named("ci"),
-        signals: lifelike_core::geometry::Signals::default(),
-        texture: lifelike_core::texture::TextureProfile::named("ci"),
-        lighting: lifelike_appliance::eval::LightingChoice::Known,
         diffusion: Some(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/fixtures/diffusion")),
-        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
-        seeds: 1,
+        ..small_options(vec![SubjectSpec::Sim(101)], out.clone(), "sds", true)
     };
     let run = run(&options).expect("the bench runs with the bundle");
     let subject = &run.subjects[0];
@@ -183,18 +178,13 @@ fn several_booths_per_subject_give_a_spread_and_an_unreadable_subject_is_a_row()
     let broken = out.join("broken.glb");
     std::fs::write(&broken, b"glTF\x02\x00\x00\x00 not really").unwrap();
     let options = EvalOptions {
-        subjects: vec![SubjectSpec::File(broken.clone()), SubjectSpec::Sim(101)],
-        profile: Profile::Small,
-        camera: CameraModel::Webcam720p,
-        out_dir: out.join("run"),
-        label: "booths".into(),
-        geometry: None,
-        signals: lifelike_core::geometry::Signals::default(),
-        texture: None,
-        lighting: lifelike_appliance::eval::LightingChoice::Known,
-        diffusion: None,
-        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
         seeds: 2,
+        ..small_options(
+            vec![SubjectSpec::File(broken.clone()), SubjectSpec::Sim(101)],
+            out.join("run"),
+            "booths",
+            false,
+        )
     };
     let run = run(&options).expect("an unreadable subject does not stop the run");
     println!("{}", run.table);
@@ -315,20 +305,7 @@ fn a_rig_facing_away_is_turned_to_the_camera_and_the_fit_is_scored_against_its_j
         assert!(joint("LeftHand").x > 0.3 && joint("RightHand").x < -0.3, "the left hand on the camera's right");
         assert!(joint("Head").y > 1.4 && joint("LeftFoot").y < 0.2);
     }
-    let options = EvalOptions {
-        subjects: vec![SubjectSpec::File(away.clone())],
-        profile: Profile::Small,
-        camera: CameraModel::Webcam720p,
-        out_dir: dir.join("run"),
-        label: "facing".into(),
-        geometry: None,
-        signals: lifelike_core::geometry::Signals::default(),
-        texture: None,
-        lighting: lifelike_appliance::eval::LightingChoice::Known,
-        diffusion: None,
-        backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
-        seeds: 1,
-    };
+    let options = small_options(vec![SubjectSpec::File(away.clone())], dir.join("run"), "facing", false);
     let run = run(&options).unwrap();
     println!("{}", run.table);
     let fit = run.subjects[0].fit.as_ref().expect("the rig's joints score the fit");
