@@ -4,7 +4,7 @@
 mod kiosk_support;
 
 use kiosk_support::*;
-use lifelike_appliance::kiosk::api::{Body, Command, MAX_LINE, parse_request};
+use lifelike_appliance::kiosk::api::{Body, Command, MAX_LINE, State, parse_request};
 use lifelike_appliance::kiosk::guest::Client;
 use std::io::{Read, Write};
 use std::os::unix::fs::PermissionsExt;
@@ -61,7 +61,8 @@ fn fuzzed_lines_close_only_their_own_connection() {
         (b"{\"v\":1,\"cmd\":\"start\"\n".to_vec(), "not JSON"),
         (b"{\"v\":99,\"cmd\":\"start\"}\n".to_vec(), "version 99"),
         (b"{\"cmd\":\"start\"}\n".to_vec(), "missing schema version"),
-        (b"{\"v\":1,\"cmd\":\"self_destruct\"}\n".to_vec(), "not a request"),
+        (b"{\"v\":2,\"cmd\":\"self_destruct\"}\n".to_vec(), "not a request"),
+        (b"{\"v\":1,\"cmd\":\"start\"}\n".to_vec(), "version 1 is not supported"),
         (b"[1,2,3]\n".to_vec(), "missing schema version"),
         (b"\n".to_vec(), "not JSON"),
         (vec![b'x'; MAX_LINE * 4], "over the limit"),
@@ -91,6 +92,60 @@ fn fuzzed_lines_close_only_their_own_connection() {
     drop(stalled);
     assert!(daemon.try_wait().unwrap().is_none(), "the daemon is still running");
     kill9(&mut daemon);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The next state message's time left.
+fn time_left(c: &mut Client) -> (State, u64) {
+    loop {
+        if let Body::State { state, time_left_ms, .. } = c.next(Duration::from_secs(10)).unwrap().body {
+            return (state, time_left_ms.unwrap());
+        }
+    }
+}
+
+#[test]
+fn a_guest_who_keeps_touching_is_not_timed_out_and_the_operator_can_stop_the_daemon() {
+    // Guest-facing states time out after 3 s.
+    let dir = booth_dir("keepalive", 3.0);
+    let mut daemon = spawn_daemon(&dir, "child_daemon", None, None);
+    let mut c = connect(&dir);
+    let long = Duration::from_secs(10);
+    assert_eq!(time_left(&mut c).0, State::Attract);
+    let e = c.command(Command::KeepAlive, long).unwrap_err();
+    assert!(e.contains("state attract does not wait for the guest"), "{e}");
+    let e = c.command(Command::Avatar { offset: 0 }, long).unwrap_err();
+    assert!(e.contains("no avatar to send in state attract"), "{e}");
+
+    c.command(Command::Start, long).unwrap();
+    let (state, full) = time_left(&mut c);
+    assert_eq!(state, State::Consent);
+    assert!((2_500..=3_000).contains(&full), "{full} ms left on entering consent");
+    // Touches every second for 6 s (twice the timeout): the visit stays, and each keep-alive restarts the clock.
+    for _ in 0..6 {
+        std::thread::sleep(Duration::from_millis(1_000));
+        c.command(Command::KeepAlive, long).unwrap();
+        let (state, left) = time_left(&mut c);
+        assert_eq!(state, State::Consent, "the guest kept touching");
+        assert!(left >= 2_500, "{left} ms left right after a keep-alive");
+    }
+    let e = c.command(Command::Shutdown { power_off: false }, long).unwrap_err();
+    assert!(e.contains("a guest is in a visit"), "{e}");
+    // Then nobody touches: the walk-away timeout, as before.
+    c.wait_state(Duration::from_secs(6), |s| *s == State::Attract).unwrap();
+
+    let e = c.command(Command::Shutdown { power_off: true }, long).unwrap_err();
+    assert!(e.contains("no power_off_command"), "{e}");
+    c.command(Command::Shutdown { power_off: false }, long).unwrap();
+    let t = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = daemon.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t.elapsed() < Duration::from_secs(20), "the daemon did not stop");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "the daemon stopped cleanly: {status}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -458,8 +458,14 @@ fn a_guest_who_walks_away_at_every_state_returns_the_booth_to_attract() {
 }
 
 fn all_states() -> Vec<State> {
-    use lifelike_appliance::kiosk::api::{Distance, PoseGuide};
-    let guide = PoseGuide { person_found: true, feet_in_frame: true, arms_in_a_pose: false, distance: Distance::Good };
+    use lifelike_appliance::kiosk::api::{Distance, PoseGuide, ProcessingStage};
+    let guide = PoseGuide {
+        person_found: true,
+        feet_in_frame: true,
+        arms_in_a_pose: false,
+        distance: Distance::Good,
+        skeleton: Some([[0.5, 0.5, 0.9]; 13]),
+    };
     let mut v = vec![
         State::Attract,
         State::Consent,
@@ -467,7 +473,7 @@ fn all_states() -> Vec<State> {
         State::LivePreview { guide: Some(guide) },
         State::Countdown { seconds_left: 3 },
         State::Capture,
-        State::Processing { stage: "fit".into(), progress: 0.5, eta_ms: 10 },
+        State::Processing { stage: ProcessingStage::Geometry, progress: 0.5, eta_ms: 10 },
         State::Preview { glb_bytes: 9 },
         State::Export,
         State::Done { file: "f".into(), safe_to_remove: true },

@@ -24,6 +24,7 @@ pub mod matte;
 pub mod mesh;
 pub mod person;
 pub mod pipeline;
+pub mod progress;
 pub mod render;
 pub mod rng;
 pub mod texture;

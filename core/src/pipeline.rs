@@ -11,6 +11,7 @@ use crate::geometry::{ClothedGeometry, GeometryInput, GeometryProfile, Signals, 
 use crate::guidance::{Guidance, NoGuidance};
 use crate::image::LinearImage;
 use crate::person::PersonModels;
+use crate::progress::{Progress, Stage, report};
 use crate::texture::stage::{Lighting, SurfaceRig, TextureReport};
 use crate::texture::{TextureInput, TextureProfile, reconstruct_texture};
 use std::time::{Duration, Instant};
@@ -56,6 +57,8 @@ pub struct StageOptions {
     pub lighting: Lighting,
     /// Where the geometry stage's steps run.
     pub backend: BackendChoice,
+    /// Told each stage and how far through it is (the booth's progress bar).
+    pub progress: Option<std::sync::Arc<dyn Fn(Stage, f32) + Send + Sync>>,
 }
 
 impl Default for StageOptions {
@@ -66,6 +69,7 @@ impl Default for StageOptions {
             texture: Some(TextureProfile::booth()),
             lighting: Lighting::Estimated,
             backend: BackendChoice::Auto,
+            progress: None,
         }
     }
 }
@@ -88,7 +92,10 @@ pub fn reconstruct_guided(
     options: &StageOptions,
     guidance: &mut dyn Guidance,
 ) -> Result<Reconstruction> {
+    let progress: Option<Progress> = options.progress.as_deref().map(|p| p as Progress);
+    report(progress, Stage::BodyFit, 0.0);
     let prior = reconstruct_body_prior(models, body, input)?;
+    report(progress, Stage::BodyFit, 1.0);
     let mut timings = prior.timings.clone();
     let Some(profile) = &options.geometry else {
         let avatar = prior.avatar.clone();
@@ -114,6 +121,7 @@ pub fn reconstruct_guided(
         depth: input.depth,
         normal_cue: None,
         signals: options.signals,
+        progress,
     };
     let outcome = reconstruct_geometry_on(&geometry_input, profile, &mut *guidance, &backend).and_then(|g| {
         timings.push(("geometry stage", t.elapsed()));
@@ -132,10 +140,19 @@ pub fn reconstruct_guided(
     let outcome = outcome.and_then(|(g, mut rigged)| {
         let Some(texture) = &options.texture else { return Ok((g, rigged, None)) };
         let t = Instant::now();
-        let report =
-            texture_clothed_guided(body, input, &prior.mask, &g, &mut rigged, texture, options.lighting, guidance)?;
+        let texture_report = texture_clothed_reporting(
+            body,
+            input,
+            &prior.mask,
+            &g,
+            &mut rigged,
+            texture,
+            options.lighting,
+            guidance,
+            progress,
+        )?;
         timings.push(("texture stage", t.elapsed()));
-        Ok((g, rigged, Some(report)))
+        Ok((g, rigged, Some(texture_report)))
     });
     Ok(match outcome {
         Ok((clothed, rigged, texture)) => Reconstruction {
@@ -166,12 +183,13 @@ pub fn texture_clothed(
     profile: &TextureProfile,
     lighting: Lighting,
 ) -> Result<TextureReport> {
-    texture_clothed_guided(body, input, mask, clothed, rigged, profile, lighting, &mut NoGuidance)
+    texture_clothed_reporting(body, input, mask, clothed, rigged, profile, lighting, &mut NoGuidance, None)
 }
 
-/// [`texture_clothed`] with a guidance for L_SDS on the texture stage's sampled views.
+/// [`texture_clothed`] with a guidance for L_SDS on the texture stage's sampled views, telling `progress` how
+/// far it is.
 #[allow(clippy::too_many_arguments)]
-pub fn texture_clothed_guided(
+pub fn texture_clothed_reporting(
     body: &BodyModel,
     input: &BodyPriorInput,
     mask: &crate::matte::PersonMask,
@@ -180,6 +198,7 @@ pub fn texture_clothed_guided(
     profile: &TextureProfile,
     lighting: Lighting,
     guidance: &mut dyn Guidance,
+    progress: Option<Progress>,
 ) -> Result<TextureReport> {
     let rig = SurfaceRig::of(&rigged.avatar.mesh, &rigged.surface_vertex, clothed.positions.len())?;
     let part = rig.dominant_part();
@@ -198,6 +217,7 @@ pub fn texture_clothed_guided(
         mask,
         lighting,
         size: input.texture_size,
+        progress,
     };
     let textured = reconstruct_texture(&texture_input, profile, guidance, 0x7E_C4)?;
     let (mesh, surface_vertex) = rig.mesh_with_atlas(&clothed.triangles, &textured.atlas);

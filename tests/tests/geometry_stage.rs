@@ -36,6 +36,16 @@ fn booth(seed: u64, wardrobe: Wardrobe) -> SimulatedBooth {
 }
 
 fn run(booth: &mut SimulatedBooth, geometry: Option<GeometryProfile>) -> Reconstruction {
+    run_reporting(booth, geometry, None)
+}
+
+type ProgressFn = std::sync::Arc<dyn Fn(lifelike_core::progress::Stage, f32) + Send + Sync>;
+
+fn run_reporting(
+    booth: &mut SimulatedBooth,
+    geometry: Option<GeometryProfile>,
+    progress: Option<ProgressFn>,
+) -> Reconstruction {
     let plate = booth.clean_plate().unwrap();
     let frame = booth.grab().unwrap();
     let camera = frame.intrinsics.camera(booth.camera().world_to_camera);
@@ -56,6 +66,7 @@ fn run(booth: &mut SimulatedBooth, geometry: Option<GeometryProfile>) -> Reconst
             texture: TextureProfile::named("ci"),
             lighting: Lighting::Estimated,
             backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+            progress,
         },
     )
     .unwrap()
@@ -70,8 +81,28 @@ fn chamfer_cm(gt: &lifelike_core::mesh::SkinnedMesh, positions: &[glam::Vec3], t
 #[test]
 fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged_without_tearing() {
     let mut booth = booth(102, Wardrobe::Skirt);
-    let run = run(&mut booth, GeometryProfile::named("ci"));
+    let told = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let sink = told.clone();
+    let progress: ProgressFn = std::sync::Arc::new(move |stage, f| sink.lock().unwrap().push((stage, f)));
+    let run = run_reporting(&mut booth, GeometryProfile::named("ci"), Some(progress));
     assert_eq!(run.kind, AvatarKind::Clothed, "{}", run.kind);
+    // Progress: the stages in their order, each one's fraction never going back, the steps reported one by one.
+    {
+        use lifelike_core::progress::Stage;
+        let told = told.lock().unwrap();
+        let order = [Stage::BodyFit, Stage::Geometry, Stage::Texture];
+        let rank = |s: Stage| order.iter().position(|&o| o == s).unwrap();
+        for w in told.windows(2) {
+            let ((s0, f0), (s1, f1)) = (w[0], w[1]);
+            assert!(rank(s0) < rank(s1) || (s0 == s1 && f1 >= f0), "{w:?}");
+        }
+        assert!(told.iter().all(|&(_, f)| (0.0..=1.0).contains(&f)));
+        let geometry: Vec<f32> = told.iter().filter(|t| t.0 == Stage::Geometry).map(|t| t.1).collect();
+        let steps = run.clothed.as_ref().map_or(0, |c| c.report.steps_coarse + c.report.steps_fine);
+        assert!(geometry.len() > steps, "{} reports for {steps} steps", geometry.len());
+        assert!(*geometry.last().unwrap() > 0.9, "the last step reported {:?}", geometry.last());
+        assert!(told.iter().any(|t| t.0 == Stage::Texture) && told.last().unwrap().0 == Stage::Texture);
+    }
     let clothed = run.clothed.as_ref().unwrap();
     let report = &clothed.report;
     println!(
@@ -197,6 +228,7 @@ fn bad_input_gives_a_clear_error_or_the_body_prior_never_a_torn_mesh() {
         depth: None,
         normal_cue: None,
         signals: Signals::default(),
+        progress: None,
     };
     let err = reconstruct_geometry(&input, &profile).unwrap_err().to_string();
     assert!(err.contains("mask is empty or degenerate"), "{err}");
@@ -295,6 +327,7 @@ fn run_with_mask_cut(booth: &mut SimulatedBooth) -> Result<Reconstruction, Strin
             texture: TextureProfile::named("ci"),
             lighting: Lighting::Estimated,
             backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+            progress: None,
         },
     )
     .map_err(|e| e.to_string())
@@ -317,6 +350,7 @@ fn input_of<'a>(b: &SimulatedBooth, r: &'a Reconstruction) -> GeometryInput<'a> 
         depth: None,
         normal_cue: None,
         signals: Signals::default(),
+        progress: None,
     }
 }
 

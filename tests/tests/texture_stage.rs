@@ -50,6 +50,7 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
             mask: &mask,
             lighting: light,
             size: 512,
+            progress: None,
         };
         reconstruct_texture(&input, profile, &mut NoGuidance, 1).unwrap()
     };

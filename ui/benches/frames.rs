@@ -8,7 +8,7 @@
 
 use eframe::egui;
 use egui_kittest::Harness;
-use lifelike_appliance::kiosk::api::{Distance, PoseGuide, State};
+use lifelike_api::{Distance, PoseGuide, SKELETON_POINTS, State};
 use lifelike_ui::app::BoothUi;
 use lifelike_ui::avatar::{AvatarModel, View, render};
 use lifelike_ui::client::Frame;
@@ -60,7 +60,13 @@ fn main() {
         // The fixed cost of a frame through kittest's wgpu path: the "one moment" screen (a spinner, two lines).
         bench_screen(&format!("one moment (baseline), {name}"), size, BoothUi::new(UiConfig::default(), None), true);
         let mut b = BoothUi::new(UiConfig::default(), None);
-        let g = PoseGuide { person_found: true, feet_in_frame: false, arms_in_a_pose: true, distance: Distance::Good };
+        let g = PoseGuide {
+            person_found: true,
+            feet_in_frame: false,
+            arms_in_a_pose: true,
+            distance: Distance::Good,
+            skeleton: Some([[0.5, 0.5, 1.0]; SKELETON_POINTS.len()]),
+        };
         b.set_state(Some(1), State::LivePreview { guide: Some(g) }, None);
         bench_screen(&format!("live preview (160x90 frames), {name}"), size, b, true);
     }

@@ -12,8 +12,9 @@ use eframe::egui::{
     self, Align2, Color32, ColorImage, CornerRadius, FontId, Pos2, Rect, Role, Sense, Stroke, TextureHandle,
     TextureOptions, Vec2, WidgetInfo, pos2, vec2,
 };
-use lifelike_appliance::kiosk::api::{Body, Command, Distance, ErrorCause, OperatorStatus, PoseGuide, State};
-use std::path::PathBuf;
+use lifelike_api::{
+    Body, Command, Distance, ErrorCause, OperatorStatus, PoseGuide, ProcessingStage, SKELETON_BONES, State,
+};
 use std::sync::Arc;
 use std::sync::mpsc::Receiver;
 
@@ -38,9 +39,14 @@ pub enum Overlay {
     Operator { pin: String, unlocked: bool, wrong: bool },
 }
 
-/// Which avatar file a screen wants and its loading state.
+/// How often a touching guest tells the daemon they are still there.
+const KEEP_ALIVE_EVERY_S: f64 = 5.0;
+
+/// Which visit's file a screen wants ("preview": the spool's, "done": the stick's) and its loading state.
 struct AvatarSlot {
-    path: Option<PathBuf>,
+    key: Option<(u64, &'static str)>,
+    /// Asked the daemon for it and waiting.
+    fetching: bool,
     loading: Option<Receiver<Result<AvatarModel, String>>>,
     model: Option<Arc<AvatarModel>>,
     error: Option<String>,
@@ -51,30 +57,38 @@ struct AvatarSlot {
 
 impl AvatarSlot {
     fn empty() -> AvatarSlot {
-        AvatarSlot { path: None, loading: None, model: None, error: None, texture: None, drawn: None }
+        AvatarSlot { key: None, fetching: false, loading: None, model: None, error: None, texture: None, drawn: None }
     }
 
     fn ready(model: Arc<AvatarModel>) -> AvatarSlot {
         AvatarSlot { model: Some(model), ..AvatarSlot::empty() }
     }
 
-    /// Starts reading `path` (once per path) on a thread.
-    fn want(&mut self, path: PathBuf) {
-        if self.path.as_ref() == Some(&path) {
+    /// Asks the daemon for the file of `key` (once per key).
+    fn want(&mut self, key: (u64, &'static str), client: Option<&Client>) {
+        if self.key == Some(key) {
             return;
         }
-        self.path = Some(path.clone());
-        self.model = None;
-        self.error = None;
-        self.drawn = None;
+        *self = AvatarSlot { key: Some(key), ..AvatarSlot::empty() };
+        self.fetching = client.is_some_and(Client::fetch_avatar);
+    }
+
+    /// The file arrived: read it on a thread (a few MB of glTF take a moment).
+    fn arrived(&mut self, session: u64, bytes: Vec<u8>) {
+        if self.key.map(|k| k.0) != Some(session) {
+            return;
+        }
+        self.fetching = false;
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
-            let r = std::fs::read(&path)
-                .map_err(|e| format!("{}: {e}", path.display()))
-                .and_then(|b| AvatarModel::from_glb(&b));
-            let _ = tx.send(r);
+            let _ = tx.send(AvatarModel::from_glb(&bytes));
         });
         self.loading = Some(rx);
+    }
+
+    fn failed(&mut self, reason: String) {
+        self.fetching = false;
+        self.error = Some(reason);
     }
 
     fn poll(&mut self) {
@@ -109,7 +123,8 @@ pub struct BoothUi {
     pub connected: bool,
     pub state: Option<State>,
     pub session: Option<u64>,
-    pub timeout_ms: Option<u64>,
+    /// The daemon's time left in this state when it last said so.
+    pub time_left_ms: Option<u64>,
     /// egui time when the state last changed; the last touch.
     state_since: Option<f64>,
     pub last_touch: Option<f64>,
@@ -132,6 +147,14 @@ pub struct BoothUi {
     pub frozen_time: Option<f64>,
     /// How long the last avatar draw took (ms), for the bench.
     pub last_render_ms: f64,
+    /// When a keep-alive last went to the daemon (egui time), and how many went.
+    keep_alive_at: Option<f64>,
+    pub keep_alives: u32,
+    /// The daemon's reason for refusing the operator's last command.
+    pub refused: Option<String>,
+    /// Stop (false) or power off (true) pressed once on the operator page: a second press within a few seconds
+    /// sends it.
+    shutdown_armed: Option<(bool, f64)>,
 }
 
 impl BoothUi {
@@ -143,7 +166,7 @@ impl BoothUi {
             connected: false,
             state: None,
             session: None,
-            timeout_ms: None,
+            time_left_ms: None,
             state_since: None,
             last_touch: None,
             frame: None,
@@ -160,6 +183,10 @@ impl BoothUi {
             sent: Vec::new(),
             frozen_time: None,
             last_render_ms: 0.0,
+            keep_alive_at: None,
+            keep_alives: 0,
+            refused: None,
+            shutdown_armed: None,
         }
     }
 
@@ -168,14 +195,14 @@ impl BoothUi {
         self.attract = AvatarSlot::ready(model);
     }
 
-    /// Shows this avatar as the guest's (tests, benches): as if read from the file the state names.
+    /// Shows this avatar as the guest's (tests, benches): as if the daemon had sent the state's file.
     pub fn set_guest_model(&mut self, model: Arc<AvatarModel>) {
-        let path = self.avatar_path();
-        self.avatar = AvatarSlot { path, ..AvatarSlot::ready(model) };
+        let key = self.avatar_key();
+        self.avatar = AvatarSlot { key, ..AvatarSlot::ready(model) };
     }
 
     /// The daemon's state as a message would set it (tests set states directly).
-    pub fn set_state(&mut self, session: Option<u64>, state: State, timeout_ms: Option<u64>) {
+    pub fn set_state(&mut self, session: Option<u64>, state: State, time_left_ms: Option<u64>) {
         let changed = self.state.as_ref().map(State::name) != Some(state.name());
         if changed {
             self.state_since = None;
@@ -196,10 +223,10 @@ impl BoothUi {
         }
         self.state = Some(state);
         self.session = session;
-        self.timeout_ms = timeout_ms;
+        self.time_left_ms = time_left_ms;
         self.connected = true;
-        if let Some(p) = self.avatar_path() {
-            self.avatar.want(p);
+        if let Some(k) = self.avatar_key() {
+            self.avatar.want(k, self.client.as_ref());
         }
     }
 
@@ -208,21 +235,26 @@ impl BoothUi {
         self.frame_dirty = true;
     }
 
-    /// Where the current state's avatar file is: the spool's copy in preview, the stick's once done.
-    pub fn avatar_path(&self) -> Option<PathBuf> {
+    /// Which file the current state shows: the preview's (the spool's copy) or done's (read back from the stick).
+    fn avatar_key(&self) -> Option<(u64, &'static str)> {
         match (&self.state, self.session) {
-            (Some(State::Preview { .. }), Some(s)) => Some(self.cfg.spool.join(s.to_string()).join("avatar.glb")),
-            (Some(State::Done { file, .. }), _) => self.cfg.stick.as_ref().map(|d| d.join(file)),
+            (Some(s @ (State::Preview { .. } | State::Done { .. })), Some(session)) => Some((session, s.name())),
             _ => None,
         }
     }
 
-    /// Waits for the avatar file of the current state to be read (tests).
-    pub fn wait_for_avatar(&mut self) -> Result<(), String> {
+    /// Waits up to `limit` for the avatar of the current state to arrive and be read (tests).
+    pub fn wait_for_avatar(&mut self, limit: std::time::Duration) -> Result<(), String> {
+        let t = std::time::Instant::now();
+        while self.avatar.fetching && t.elapsed() < limit {
+            self.pump();
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
         self.avatar.wait();
         match (&self.avatar.model, &self.avatar.error) {
             (Some(_), _) => Ok(()),
             (None, Some(e)) => Err(e.clone()),
+            (None, None) if self.avatar.fetching => Err(format!("no avatar within {limit:?}")),
             (None, None) => Err("no avatar is wanted in this state".into()),
         }
     }
@@ -235,17 +267,53 @@ impl BoothUi {
         match e {
             Event::Connected => self.connected = true,
             Event::Disconnected(_) => {
-                // What the daemon said is void until a daemon says it again.
+                // What the daemon said is void until a daemon says it again; a file not yet here is asked for
+                // again then.
                 self.connected = false;
                 self.frame = None;
                 self.state = None;
+                if self.avatar.model.is_none() {
+                    self.avatar = AvatarSlot::empty();
+                }
             }
             Event::Frame(f) => self.set_frame(f),
+            Event::Avatar { session, bytes } => self.avatar.arrived(session, bytes),
+            Event::AvatarFailed(reason) => self.avatar.failed(reason),
             Event::Message(m) => match m.body {
-                Body::State { session, state, timeout_ms } => self.set_state(session, state, timeout_ms),
+                Body::State { session, state, time_left_ms } => self.set_state(session, state, time_left_ms),
                 Body::Status { status, .. } => self.status = Some(status),
+                Body::Rejected { reason, .. } => self.refused = Some(reason),
                 _ => {}
             },
+        }
+    }
+
+    /// A guest touching a screen that waits for them: the daemon's walk-away clock starts again (at most every
+    /// few seconds), so turning the avatar for a long time never loses it.
+    fn keep_alive(&mut self, now: f64) {
+        let waiting = matches!(
+            self.state,
+            Some(
+                State::Consent
+                    | State::LivePreview { .. }
+                    | State::Preview { .. }
+                    | State::Done { .. }
+                    | State::Error {
+                        cause: ErrorCause::NoStick
+                            | ErrorCause::StickFull
+                            | ErrorCause::StickPulled
+                            | ErrorCause::ReconstructionFailed,
+                        ..
+                    }
+            )
+        );
+        if !waiting || self.keep_alive_at.is_some_and(|t| now - t < KEEP_ALIVE_EVERY_S) {
+            return;
+        }
+        self.keep_alive_at = Some(now);
+        self.keep_alives += 1;
+        if let Some(c) = &self.client {
+            c.send(Command::KeepAlive);
         }
     }
 
@@ -281,9 +349,12 @@ impl BoothUi {
         let ppp = ui.ctx().pixels_per_point();
         let l = Layout::new(screen, self.cfg.points_per_mm(ppp));
         ui.painter().rect_filled(screen, 0.0, BG);
-        let touched = ui.input(|i| i.pointer.any_pressed());
+        let touched = ui.input(|i| i.pointer.any_pressed() || i.pointer.is_decidedly_dragging());
         if touched || self.last_touch.is_none() {
             self.last_touch = Some(now);
+        }
+        if touched {
+            self.keep_alive(now);
         }
         if self.state_since.is_none() {
             self.state_since = Some(now);
@@ -297,7 +368,7 @@ impl BoothUi {
             Some(State::Countdown { seconds_left }) => self.live(ui, &l, None, Some(*seconds_left)),
             Some(State::Capture) => self.capture(ui, &l),
             Some(State::Processing { stage, progress, eta_ms }) => {
-                self.processing(ui, &l, stage, *progress, *eta_ms, now)
+                self.processing(ui, &l, *stage, *progress, *eta_ms, now)
             }
             Some(State::Preview { .. }) => self.preview(ui, &l, now),
             Some(State::Export) => self.export(ui, &l, now),
@@ -316,9 +387,12 @@ impl BoothUi {
             None => {}
         }
         self.operator_corner(ui, &l, now);
-        // Animations and the idle clock need frames even without input.
+        // Animations and the idle clock need frames even without input: 30 a second where the guest acts, 12 on
+        // the screens nobody touches (attract's figure is drawn on the CPU, and processing shares it with the
+        // reconstruction).
         if self.frozen_time.is_none() {
-            ui.ctx().request_repaint_after(std::time::Duration::from_millis(33));
+            let quiet = matches!(state, Some(State::Attract | State::Processing { .. }) | None);
+            ui.ctx().request_repaint_after(std::time::Duration::from_millis(if quiet { 83 } else { 33 }));
         }
     }
 
@@ -433,7 +507,13 @@ impl BoothUi {
         if self.frame.is_none() {
             p.rect_filled(image_area, CornerRadius::same(12), PANEL);
         }
-        pose_guide(p, img, if ready || countdown.is_some() { GREEN } else { INK });
+        let skeleton = guide.and_then(|g| g.skeleton).filter(|_| self.frame.is_some());
+        // The target pose, faint once the guest's own skeleton is drawn over it.
+        let target = if ready || countdown.is_some() { GREEN } else { INK };
+        pose_guide(p, img, if skeleton.is_some() { target.gamma_multiply(0.35) } else { target });
+        if let Some(points) = skeleton {
+            guest_skeleton(p, img, &points, if ready || countdown.is_some() { GREEN } else { AMBER });
+        }
         if let Some(n) = countdown {
             // Big enough to read from where the guest stands: the whole free side of the screen.
             p.rect_filled(img, 0.0, Color32::from_black_alpha(110));
@@ -509,21 +589,29 @@ impl BoothUi {
         l.centred(p, l.r.center(), self.t(Text::CaptureSmile), l.title() * 2.0, Color32::BLACK);
     }
 
-    fn processing(&mut self, ui: &mut egui::Ui, l: &Layout, stage: &str, progress: f32, eta_ms: u64, now: f64) {
+    fn processing(
+        &mut self,
+        ui: &mut egui::Ui,
+        l: &Layout,
+        stage: ProcessingStage,
+        progress: f32,
+        eta_ms: u64,
+        now: f64,
+    ) {
         let r = l.content();
         let p = ui.painter();
         let x = r.center().x;
         let mut y = r.top() + r.height() * 0.1;
         y += l.wrapped_centred(p, pos2(x, y), self.t(Text::ProcessingTitle), l.title(), INK, r.width());
         y += l.s * 0.02;
-        let stage_text = match stage {
-            "starting" => self.t(Text::ProcessingStageStarting).to_string(),
-            "body fit" => self.t(Text::ProcessingStageFit).to_string(),
-            "body fit and clothed surface" => self.t(Text::ProcessingStageClothed).to_string(),
-            "encode GLB" => self.t(Text::ProcessingStageEncode).to_string(),
-            other => other.to_string(),
-        };
-        y += l.wrapped_centred(p, pos2(x, y), &stage_text, l.body(), MUTED, r.width());
+        let stage_text = self.t(match stage {
+            ProcessingStage::Starting => Text::ProcessingStageStarting,
+            ProcessingStage::BodyFit => Text::ProcessingStageFit,
+            ProcessingStage::Geometry => Text::ProcessingStageClothed,
+            ProcessingStage::Texture => Text::ProcessingStageColours,
+            ProcessingStage::Encode => Text::ProcessingStageEncode,
+        });
+        y += l.wrapped_centred(p, pos2(x, y), stage_text, l.body(), MUTED, r.width());
         y += l.s * 0.05;
         // Something to look at: a ring of dots chasing each other (cheap: the reconstruction needs the CPU).
         let ring_r = if l.portrait { l.s * 0.12 } else { l.s * 0.07 };
@@ -945,26 +1033,85 @@ impl BoothUi {
                     ]
                 }
             };
-            // One column in portrait, two in landscape (the rows would run under the buttons).
+            // Health: a row per part, red where it is not well.
+            let health: Vec<(String, String, bool)> = self
+                .status
+                .iter()
+                .flat_map(|s| &s.health)
+                .map(|h| (format!("{:?}", h.part).to_lowercase(), h.detail.clone(), h.ok))
+                .collect();
+            let errors: Vec<String> = match &self.status {
+                Some(s) if s.last_errors.is_empty() => vec![self.t(Text::OperatorNoErrors).to_string()],
+                Some(s) => s
+                    .last_errors
+                    .iter()
+                    .take(3)
+                    .map(|e| {
+                        let visit = e.session.map(|v| format!(" visit {v}")).unwrap_or_default();
+                        format!("{}{visit}: {}", clock(e.at_s), e.message)
+                    })
+                    .collect(),
+                None => Vec::new(),
+            };
+            // Portrait: one column, health and errors under it. Landscape: the counters in two columns and health
+            // and errors in a third (in fewer, the rows would run under the buttons).
             let columns = if l.portrait { 1 } else { 2 };
+            let all_columns = if l.portrait { 1 } else { 3 };
             let per = lines.len().div_ceil(columns);
-            let col_w = (r.width() - l.s * 0.04 * (columns - 1) as f32) / columns as f32;
+            let col_w = (r.width() - l.s * 0.04 * (all_columns - 1) as f32) / all_columns as f32;
             let top = y;
+            let mut bottoms = vec![y; columns];
             for (i, (k, v)) in lines.into_iter().enumerate() {
                 if i > 0 && i % per == 0 {
                     y = top;
                 }
                 let x = r.left() + (i / per) as f32 * (col_w + l.s * 0.04);
                 y += l.wrapped_left(p, pos2(x, y), &k, l.small(), MUTED, col_w);
-                y += l.wrapped_left(p, pos2(x, y), &v, l.body(), INK, col_w);
-                y += l.s * 0.012;
+                y += l.wrapped_left(p, pos2(x, y), &v, l.small(), INK, col_w);
+                y += l.s * 0.01;
+                bottoms[i / per] = y;
             }
-            let wipe = Rect::from_min_max(
-                pos2(r.left(), close.top() - l.button_h() - l.s * 0.02),
-                pos2(r.right(), close.top() - l.s * 0.02),
-            );
-            if l.button_at(ui, wipe, self.t(Text::OperatorWipe), RED, true).clicked() {
+            let (x, w) = (r.left() + (all_columns - 1) as f32 * (col_w + l.s * 0.04), col_w);
+            y = if l.portrait { bottoms[0] + l.s * 0.01 } else { top };
+            y += l.wrapped_left(p, pos2(x, y), self.t(Text::OperatorHealth), l.body(), INK, w);
+            for (part, detail, ok) in health {
+                let dot = l.small() * 0.35;
+                p.circle_filled(pos2(x + dot, y + l.small() * 0.6), dot, if ok { GREEN } else { RED });
+                let text = format!("{part}: {detail}");
+                y += l.wrapped_left(p, pos2(x + dot * 4.0, y), &text, l.small(), INK, w - dot * 4.0);
+            }
+            y += l.s * 0.01;
+            y += l.wrapped_left(p, pos2(x, y), self.t(Text::OperatorErrors), l.body(), INK, w);
+            for e in errors {
+                y += l.wrapped_left(p, pos2(x, y), &e, l.small(), MUTED, w);
+            }
+            if let Some(reason) = &self.refused {
+                l.wrapped_left(p, pos2(x, y + l.s * 0.01), reason, l.small(), RED, w);
+            }
+            // Wipe spool, stop, power off: one row above Close; the last two ask for a second tap.
+            let gap = l.s * 0.02;
+            let w3 = (r.width() - 2.0 * gap) / 3.0;
+            let row_top = close.top() - l.button_h() - gap;
+            let cell =
+                |k: usize| Rect::from_min_size(pos2(r.left() + k as f32 * (w3 + gap), row_top), vec2(w3, l.button_h()));
+            if self.shutdown_armed.is_some_and(|(_, t)| now - t > 4.0) {
+                self.shutdown_armed = None;
+            }
+            if l.button_at(ui, cell(0), self.t(Text::OperatorWipe), RED, true).clicked() {
                 self.act(Command::WipeSpool);
+            }
+            for (k, power_off, t) in [(1, false, Text::OperatorStop), (2, true, Text::OperatorPowerOff)] {
+                let armed = self.shutdown_armed.is_some_and(|(p, _)| p == power_off);
+                let label = if armed { self.t(Text::OperatorConfirm) } else { self.t(t) };
+                if l.button_at(ui, cell(k), label, if armed { RED } else { PANEL }, true).clicked() {
+                    if armed {
+                        self.shutdown_armed = None;
+                        self.refused = None;
+                        self.act(Command::Shutdown { power_off });
+                    } else {
+                        self.shutdown_armed = Some((power_off, now));
+                    }
+                }
             }
         }
         if l.button_at(ui, close, self.t(Text::OperatorClose), BLUE, true).clicked() {
@@ -1115,6 +1262,31 @@ fn pose_guide(p: &egui::Painter, img: Rect, colour: Color32) {
     // The feet line, wider than the stance.
     let y = top + h;
     p.line_segment([pos2(cx - 0.3 * h, y), pos2(cx + 0.3 * h, y)], Stroke::new(stroke.width * 1.6, colour));
+}
+
+/// Hours and minutes (UTC) of a Unix time, for the operator's error list.
+fn clock(at_s: u64) -> String {
+    format!("{:02}:{:02}", at_s / 3600 % 24, at_s / 60 % 60)
+}
+
+/// The guest's own skeleton from the pose guide's points (fractions of the frame), drawn over the camera image
+/// so the guest sees themselves move into the pose; points the detector is unsure of are left out.
+fn guest_skeleton(p: &egui::Painter, img: Rect, points: &[[f32; 3]], colour: Color32) {
+    let at = |k: usize| {
+        let [x, y, v] = points[k];
+        (v >= 0.5).then(|| pos2(img.left() + x * img.width(), img.top() + y * img.height()))
+    };
+    let stroke = Stroke::new((img.height() * 0.012).max(3.0), colour);
+    for (a, b) in SKELETON_BONES {
+        if let (Some(a), Some(b)) = (at(a), at(b)) {
+            p.line_segment([a, b], stroke);
+        }
+    }
+    for k in 0..points.len() {
+        if let Some(c) = at(k) {
+            p.circle_filled(c, stroke.width * 1.3, colour);
+        }
+    }
 }
 
 fn tick(p: &egui::Painter, c: Pos2, r: f32, ok: bool) {

@@ -1,4 +1,4 @@
-//! The UI's settings: where the daemon is (taken from the kiosk's own config file, so both agree), the screen's
+//! The UI's settings: where the daemon is (the kiosk config file's `[api] socket`, so both agree), the screen's
 //! DPI (touch targets are sized in millimetres), the language, the idle timeout and the operator PIN. The UI's
 //! keys live in their own small TOML file, because the kiosk's config refuses keys it does not know.
 
@@ -8,11 +8,8 @@ use std::time::Duration;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct UiConfig {
+    /// The daemon's API socket; everything else (the avatar file included) comes through it.
     pub socket: PathBuf,
-    /// Where the daemon keeps a visit's avatar while the guest decides (`<spool>/<session>/avatar.glb`).
-    pub spool: PathBuf,
-    /// The stick's folder when the kiosk uses a stand-in folder (tests, demos); the file is read back from there.
-    pub stick: Option<PathBuf>,
     /// Dots per inch of the touchscreen: a 21.5" 1080p panel has about 102.
     pub dpi: f32,
     pub lang: Lang,
@@ -28,11 +25,8 @@ pub struct UiConfig {
 
 impl Default for UiConfig {
     fn default() -> Self {
-        let kiosk = lifelike_appliance::kiosk::config::Config::default();
         UiConfig {
-            socket: kiosk.socket,
-            spool: kiosk.spool,
-            stick: kiosk.usb_folder,
+            socket: PathBuf::from(lifelike_api::DEFAULT_SOCKET),
             dpi: 102.0,
             lang: Lang::En,
             idle_timeout: Duration::from_secs(60),
@@ -55,19 +49,16 @@ render_scale = 0.5     # fraction of the screen's pixels the 3D preview is drawn
 ";
 
 impl UiConfig {
-    /// The paths of a kiosk config file (as `lifelike kiosk --config` reads it), `sandbox`: as `--dir` does.
+    /// The socket of a kiosk config file (as `lifelike kiosk --config` reads it: `[api] socket`, relative to the
+    /// file's folder), `sandbox`: as `--dir` puts it. The rest of the file is the daemon's business.
     pub fn with_kiosk(mut self, kiosk_config: Option<&Path>, sandbox: Option<&Path>) -> Result<UiConfig, String> {
-        use lifelike_appliance::kiosk::config::Config;
-        let mut k = match kiosk_config {
-            Some(p) => Config::load(p)?,
-            None => Config::default(),
-        };
-        if let Some(d) = sandbox {
-            k = k.sandboxed(d);
+        if let Some(p) = kiosk_config {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+            self.socket = socket_of_kiosk_toml(&text, p)?;
         }
-        self.socket = k.socket;
-        self.spool = k.spool;
-        self.stick = k.usb_folder;
+        if let Some(d) = sandbox {
+            self.socket = d.join(lifelike_api::SANDBOX_SOCKET);
+        }
         Ok(self)
     }
 
@@ -129,6 +120,20 @@ impl UiConfig {
     pub fn points_per_mm(&self, pixels_per_point: f32) -> f32 {
         self.dpi / 25.4 / pixels_per_point.max(0.1)
     }
+}
+
+/// `[api] socket` of a kiosk config's text (the default when it is not given); a relative path is the file's.
+pub fn socket_of_kiosk_toml(text: &str, file: &Path) -> Result<PathBuf, String> {
+    let table: toml::Table = text.parse().map_err(|e| format!("{}: not TOML: {e}", file.display()))?;
+    let socket = match table.get("api").and_then(|a| a.get("socket")) {
+        None => return Ok(PathBuf::from(lifelike_api::DEFAULT_SOCKET)),
+        Some(v) => v.as_str().ok_or(format!("{}: `api.socket`: expected a string", file.display()))?,
+    };
+    if socket.is_empty() {
+        return Err(format!("{}: `api.socket` must not be empty", file.display()));
+    }
+    let p = PathBuf::from(socket);
+    Ok(if p.is_relative() { file.parent().unwrap_or(Path::new(".")).join(p) } else { p })
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! The booth's touchscreen front end: a separate process from the kiosk daemon, talking to it over the daemon's
-//! local API (`lifelike_appliance::kiosk::api`), so a UI crash never loses a capture. One screen per daemon
-//! state ([`app`]), the daemon's client with reconnection ([`client`]), the avatar preview drawn by the
+//! local API (the `lifelike-api` crate; everything, the avatar file included, comes over its socket), so a UI
+//! crash never loses a capture. One screen per daemon state ([`app`]), the daemon's client with reconnection and
+//! the avatar's fetch ([`client`]), the avatar preview drawn by the
 //! project's CPU rasterizer ([`avatar`]), every string in one table ([`strings`]), settings ([`config`]).
 
 pub mod app;

@@ -63,6 +63,7 @@ pub enum Text {
     ProcessingStageStarting,
     ProcessingStageFit,
     ProcessingStageClothed,
+    ProcessingStageColours,
     ProcessingStageEncode,
     ProcessingEta,
     ProcessingAlmost,
@@ -115,6 +116,11 @@ pub enum Text {
     OperatorHealth,
     OperatorWipe,
     OperatorClose,
+    OperatorErrors,
+    OperatorNoErrors,
+    OperatorStop,
+    OperatorPowerOff,
+    OperatorConfirm,
     OperatorClear,
 }
 
@@ -154,6 +160,7 @@ impl Text {
         Text::ProcessingStageStarting,
         Text::ProcessingStageFit,
         Text::ProcessingStageClothed,
+        Text::ProcessingStageColours,
         Text::ProcessingStageEncode,
         Text::ProcessingEta,
         Text::ProcessingAlmost,
@@ -206,6 +213,11 @@ impl Text {
         Text::OperatorHealth,
         Text::OperatorWipe,
         Text::OperatorClose,
+        Text::OperatorErrors,
+        Text::OperatorNoErrors,
+        Text::OperatorStop,
+        Text::OperatorPowerOff,
+        Text::OperatorConfirm,
         Text::OperatorClear,
     ];
 }
@@ -259,6 +271,7 @@ fn row(t: Text) -> [&'static str; 2] {
         ProcessingStageStarting => ["Getting started", "Es geht los"],
         ProcessingStageFit => ["Finding your shape", "Deine Form wird erkannt"],
         ProcessingStageClothed => ["Shaping your clothes", "Deine Kleidung wird geformt"],
+        ProcessingStageColours => ["Painting your colours, back included", "Deine Farben werden gemalt, auch hinten"],
         ProcessingStageEncode => ["Packing your file", "Deine Datei wird gepackt"],
         ProcessingEta => ["About {} seconds left", "Noch etwa {} Sekunden"],
         ProcessingAlmost => ["Almost there", "Gleich geschafft"],
@@ -341,6 +354,11 @@ fn row(t: Text) -> [&'static str; 2] {
         OperatorHealth => ["Health", "Zustand"],
         OperatorWipe => ["Wipe spool", "Spool leeren"],
         OperatorClose => ["Close", "Schließen"],
+        OperatorErrors => ["Last errors", "Letzte Fehler"],
+        OperatorNoErrors => ["none since the daemon started", "keine seit dem Start des Dienstes"],
+        OperatorStop => ["Stop the booth", "Kabine anhalten"],
+        OperatorPowerOff => ["Power off", "Ausschalten"],
+        OperatorConfirm => ["Tap again to confirm", "Zum Bestätigen nochmal tippen"],
         OperatorClear => ["Clear", "Löschen"],
     }
 }

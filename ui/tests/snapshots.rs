@@ -10,7 +10,9 @@
 use eframe::egui::{self, Role};
 use egui_kittest::kittest::Queryable;
 use egui_kittest::{Harness, SnapshotOptions, SnapshotResults};
-use lifelike_appliance::kiosk::api::{Command, Distance, ErrorCause, OperatorStatus, PoseGuide, State};
+use lifelike_api::{
+    Command, Distance, ErrorCause, Health, LoggedError, OperatorStatus, Part, PoseGuide, ProcessingStage, State,
+};
 use lifelike_ui::app::{BoothUi, MIN_TARGET_MM, Overlay};
 use lifelike_ui::avatar::AvatarModel;
 use lifelike_ui::client::Frame;
@@ -56,8 +58,35 @@ fn frame() -> Frame {
     Frame { width: w, height: h, rgb }
 }
 
+/// The guide as the daemon sends it, with the blob person's skeleton of [`frame`] (fractions of the frame); the
+/// arms hang when they are not in the A-pose.
 fn guide(person: bool, feet: bool, arms: bool, distance: Distance) -> PoseGuide {
-    PoseGuide { person_found: person, feet_in_frame: feet, arms_in_a_pose: arms, distance }
+    let (w, h) = (160.0, 90.0);
+    let at = |x: f32, y: f32| [(80.0 + x) / w, y / h, 0.95];
+    let (ex, ey, wx, wy) = if arms { (14.0, 33.0, 19.0, 44.0) } else { (9.0, 36.0, 9.0, 50.0) };
+    let skeleton = [
+        at(0.0, 14.0),
+        at(-7.0, 22.0),
+        at(7.0, 22.0),
+        at(-ex, ey),
+        at(ex, ey),
+        at(-wx, wy),
+        at(wx, wy),
+        at(-4.0, 50.0),
+        at(4.0, 50.0),
+        at(-4.0, 66.0),
+        at(4.0, 66.0),
+        // Without the feet in frame, the detector does not see the ankles.
+        [(76.0) / w, 82.0 / h, if feet { 0.9 } else { 0.1 }],
+        [(84.0) / w, 82.0 / h, if feet { 0.9 } else { 0.1 }],
+    ];
+    PoseGuide {
+        person_found: person,
+        feet_in_frame: feet,
+        arms_in_a_pose: arms,
+        distance,
+        skeleton: person.then_some(skeleton),
+    }
 }
 
 fn status() -> OperatorStatus {
@@ -79,6 +108,17 @@ fn status() -> OperatorStatus {
         rss_kb: 812_000,
         open_fds: 17,
         clients: 1,
+        health: vec![
+            Health { part: Part::Camera, ok: true, detail: "V4L2 /dev/video0: last frame 3 s ago".into() },
+            Health { part: Part::Gpu, ok: true, detail: "wgpu (NVIDIA RTX 4060, Vulkan)".into() },
+            Health { part: Part::Disk, ok: false, detail: "812 MB free for the spool and journal".into() },
+            Health { part: Part::Stick, ok: true, detail: "/media/stick: 7812 MB free".into() },
+        ],
+        last_errors: vec![LoggedError {
+            at_s: 1_797_000_000,
+            session: Some(40),
+            message: "error_stick_pulled: the stick went away during the write".into(),
+        }],
     }
 }
 
@@ -112,7 +152,7 @@ fn screens() -> Vec<Screen> {
         screen("capture", Some(State::Capture)),
         screen(
             "processing",
-            Some(State::Processing { stage: "body fit and clothed surface".into(), progress: 0.4, eta_ms: 23_000 }),
+            Some(State::Processing { stage: ProcessingStage::Geometry, progress: 0.4, eta_ms: 23_000 }),
         ),
         screen("preview", Some(preview.clone())),
         Screen { overlay: Some(Overlay::ConfirmDelete), ..screen("delete_confirm", Some(preview.clone())) },
@@ -323,6 +363,40 @@ fn idle_timeout_goes_back_to_attract() {
     assert_eq!(h.state().sent, vec![Command::Delete], "5 s untouched: the visit is deleted");
 }
 
+/// A guest touching a screen that waits for them tells the daemon so (at most every 5 s), without it counting as
+/// a command; screens the guest does not wait on send none.
+#[test]
+fn touches_keep_the_visit_alive_at_the_daemon() {
+    let touches = |state: State| -> (u32, Vec<Command>) {
+        let s = screen("x", Some(state));
+        let mut b = booth(&s);
+        b.frozen_time = None;
+        let mut h = Harness::builder()
+            .with_size(egui::vec2(PORTRAIT.0, PORTRAIT.1))
+            .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), b);
+        h.run_steps(1);
+        // kittest's clock: 0.25 s a step. A tap every 0.5 s for 12 s.
+        for _ in 0..24 {
+            let at = egui::pos2(540.0, 700.0);
+            h.event(egui::Event::PointerMoved(at));
+            for pressed in [true, false] {
+                h.event(egui::Event::PointerButton {
+                    pos: at,
+                    button: egui::PointerButton::Primary,
+                    pressed,
+                    modifiers: Default::default(),
+                });
+                h.run_steps(1);
+            }
+        }
+        (h.state().keep_alives, h.state().sent.clone())
+    };
+    let (n, sent) = touches(State::Preview { glb_bytes: 1 });
+    assert!((3..=4).contains(&n), "{n} keep-alives in 12 s of touches");
+    assert!(!sent.contains(&Command::KeepAlive), "keep-alives are not the guest's commands: {sent:?}");
+    assert_eq!(touches(State::Processing { stage: ProcessingStage::Texture, progress: 0.8, eta_ms: 3000 }).0, 0);
+}
+
 /// The hidden operator page: a long press on the corner, then the PIN.
 #[test]
 fn operator_page_needs_the_long_press_and_the_pin() {
@@ -366,6 +440,13 @@ fn operator_page_needs_the_long_press_and_the_pin() {
     h.get_by_label("Wipe spool").click();
     h.run_steps(1);
     assert_eq!(h.state().sent, vec![Command::WipeSpool]);
+    // Stop and power off ask for a second tap.
+    h.get_by_label("Power off").click();
+    h.run_steps(2);
+    assert_eq!(h.state().sent, vec![Command::WipeSpool], "one tap sends nothing");
+    h.get_by_label("Tap again to confirm").click();
+    h.run_steps(1);
+    assert_eq!(h.state().sent, vec![Command::WipeSpool, Command::Shutdown { power_off: true }]);
     // The guest's start area was not triggered by any of it.
     assert!(!h.state().sent.contains(&Command::Start));
 }

@@ -8,7 +8,7 @@
 use eframe::egui;
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
-use lifelike_appliance::kiosk::api::State;
+use lifelike_api::State;
 use lifelike_ui::app::BoothUi;
 use lifelike_ui::client::Client;
 use lifelike_ui::config::UiConfig;
@@ -99,8 +99,8 @@ fn a_visit_through_the_ui_survives_a_daemon_restart() {
     until(&mut h, Duration::from_secs(10), "the countdown", |b| !in_state(b, "live_preview") && b.state.is_some());
     until(&mut h, Duration::from_secs(180), "the avatar", |b| in_state(b, "preview"));
     let session = h.state().session.expect("a visit");
-    // The spool's avatar, read back and posed by its clips.
-    h.state_mut().wait_for_avatar().expect("the spool's GLB reads back");
+    // The spool's avatar, sent over the socket (the UI reads no daemon folder), read back and posed by its clips.
+    h.state_mut().wait_for_avatar(Duration::from_secs(30)).expect("the spool's GLB comes over the API");
     {
         let m = h.state().avatar_model().unwrap();
         for clip in ["idle", "wave", "walk"] {
@@ -127,8 +127,8 @@ fn a_visit_through_the_ui_survives_a_daemon_restart() {
     let report = lifelike_tests::validate_glb(&on_stick).expect("the validator runs");
     assert_eq!(report.errors, 0, "{:?}", report.messages);
     assert_eq!(report.warnings, 0, "{:?}", report.messages);
-    // What the done screen shows is the stick's file, read back.
-    h.state_mut().wait_for_avatar().expect("the stick's GLB reads back");
+    // What the done screen shows is the stick's file, read back by the daemon and sent over.
+    h.state_mut().wait_for_avatar(Duration::from_secs(30)).expect("the stick's GLB comes over the API");
     assert_eq!(h.state().avatar_model().unwrap().file_bytes as u64, std::fs::metadata(&on_stick).unwrap().len());
 
     h.get_by_label("Finish").click();

@@ -364,6 +364,7 @@ fn evaluate(
             LightingChoice::AsIs => Lighting::AsIs,
         },
         backend: options.backend,
+        progress: None,
     };
     let sds_before = sds.as_ref().map_or(0, |g| g.step_times.len());
     let run = match sds.as_mut() {

@@ -125,7 +125,7 @@ mod tests {
             State::LivePreview { guide: None },
             State::Countdown { seconds_left: 2 },
             State::Capture,
-            State::Processing { stage: "fit".into(), progress: 0.42, eta_ms: 0 },
+            State::Processing { stage: crate::kiosk::api::ProcessingStage::BodyFit, progress: 0.42, eta_ms: 0 },
             State::Preview { glb_bytes: 1 },
             State::Export,
             State::Done { file: "f".into(), safe_to_remove: true },

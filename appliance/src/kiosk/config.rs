@@ -120,6 +120,9 @@ vrm_modification = "prohibited"
 socket = "/run/lifelike/kiosk.sock"
 # The booth's group (the UI runs in it). Empty: the daemon's own group.
 group = ""
+# What the operator page's "Power off" runs once the daemon has stopped, e.g. "systemctl poweroff" (with a
+# polkit rule that lets the lifelike user power off, systemd/README.md). Empty: the page can only stop the daemon.
+power_off_command = ""
 "#;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -215,6 +218,8 @@ pub struct Config {
     pub unmount: bool,
     pub socket: PathBuf,
     pub group: Option<String>,
+    /// The program and its arguments (split at spaces); empty: no power off.
+    pub power_off_command: Vec<String>,
     /// `export.made_by`: written into every avatar's copyright metadata.
     pub made_by: Option<String>,
     /// `export.format`: GLB, VRM, or both (the pair exported together).
@@ -554,6 +559,7 @@ impl Config {
             unmount: r.boolean("usb", "unmount")?,
             socket: r.path("api", "socket", false)?.expect("not empty"),
             group: (!group.is_empty()).then_some(group),
+            power_off_command: r.string("api", "power_off_command")?.split_whitespace().map(String::from).collect(),
             made_by: (!made_by.trim().is_empty()).then(|| made_by.trim().to_string()),
             export_format,
             file_name,
@@ -587,7 +593,7 @@ impl Config {
         self.spool = dir.join("spool");
         self.journal = dir.join("journal.sqlite");
         self.usb_folder = Some(dir.join("stick"));
-        self.socket = dir.join("kiosk.sock");
+        self.socket = dir.join(super::api::SANDBOX_SOCKET);
         self
     }
 }
@@ -620,6 +626,19 @@ mod tests {
         assert!(e.starts_with("k.toml: "), "{e}");
         let e = Config::parse("[cameras]\nx = 1\n", Path::new("k.toml")).unwrap_err();
         assert!(e.contains("k.toml:1: unknown section `[cameras]`"), "{e}");
+    }
+
+    #[test]
+    fn the_socket_is_where_the_api_crate_says_front_ends_look_and_power_off_is_off_by_default() {
+        let c = Config::default();
+        assert_eq!(c.socket, Path::new(super::super::api::DEFAULT_SOCKET));
+        assert_eq!(
+            c.sandboxed(Path::new("/tmp/x")).socket,
+            Path::new("/tmp/x").join(super::super::api::SANDBOX_SOCKET)
+        );
+        assert!(Config::default().power_off_command.is_empty());
+        let c = Config::parse("[api]\npower_off_command = \"systemctl  poweroff\"\n", Path::new("k.toml")).unwrap();
+        assert_eq!(c.power_off_command, ["systemctl", "poweroff"]);
     }
 
     #[test]

@@ -81,8 +81,35 @@ impl Client {
             match m.body {
                 Body::Accepted { id: i } if i == id => return Ok(None),
                 Body::Rejected { id: i, reason } if i == id => return Err(format!("rejected: {reason}")),
-                b @ Body::Status { id: i, .. } if i == id => return Ok(Some(b)),
+                b @ (Body::Status { id: i, .. } | Body::AvatarChunk { id: i, .. }) if i == id => return Ok(Some(b)),
                 _ => self.pending.push_back(m),
+            }
+        }
+    }
+
+    /// The current visit's avatar file through the API, chunk by chunk: (session, bytes).
+    pub fn fetch_avatar(&mut self, timeout: Duration) -> Result<(u64, Vec<u8>), String> {
+        let mut bytes = Vec::new();
+        loop {
+            let offset = bytes.len() as u64;
+            match self.command(Command::Avatar { offset }, timeout)? {
+                Some(Body::AvatarChunk { session, offset: o, total, data_base64, .. }) => {
+                    if o != offset {
+                        return Err(format!("asked for bytes from {offset}, got them from {o}"));
+                    }
+                    let chunk = super::api::base64_decode(&data_base64)?;
+                    if chunk.is_empty() && offset < total {
+                        return Err(format!("an empty chunk at {offset} of {total}"));
+                    }
+                    bytes.extend_from_slice(&chunk);
+                    if bytes.len() as u64 >= total {
+                        if bytes.len() as u64 > total {
+                            return Err(format!("{} bytes for a file of {total}", bytes.len()));
+                        }
+                        return Ok((session, bytes));
+                    }
+                }
+                other => return Err(format!("no avatar chunk: {other:?}")),
             }
         }
     }
@@ -168,10 +195,19 @@ pub fn run(
                 Some(Body::Status { status, .. }) => status.avatar,
                 _ => None,
             };
+            // The file as a front end sees it (over the socket, not from the spool folder it may not read).
+            let (of, previewed) = c.fetch_avatar(long)?;
+            if previewed.len() as u64 != glb_bytes || Some(of) != session {
+                return Err(format!("preview sent {} bytes of visit {of}, announced {glb_bytes}", previewed.len()));
+            }
             c.command(Command::Export, long)?;
             let (_, s) = c.wait_state(long, |s| !matches!(s, State::Export))?;
             lap("export", &mut times);
             let State::Done { file, .. } = s else { return Err(format!("after export: {}", s.name())) };
+            // Done sends the file read back from the stick: the same bytes.
+            if c.fetch_avatar(long)?.1 != previewed {
+                return Err(format!("{file}: the stick's copy sent over the API differs from the preview's"));
+            }
             c.command(Command::Dismiss, long)?;
             Ok((file, glb_bytes, avatar))
         })();

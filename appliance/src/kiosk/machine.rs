@@ -2,7 +2,7 @@
 //! transition in [`transition`]. The function is pure: the daemon carries out the [`Effect`]s it returns, in
 //! order, and journals the new state before anyone is told about it.
 
-pub use super::api::{ErrorCause, PoseGuide, State};
+pub use super::api::{ErrorCause, PoseGuide, ProcessingStage, State};
 use std::time::Duration;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -24,7 +24,7 @@ pub enum Event {
     CameraLost(String),
     CameraBack,
     Progress {
-        stage: String,
+        stage: ProcessingStage,
         progress: f32,
         eta_ms: u64,
     },
@@ -165,12 +165,12 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
         (S::Countdown { .. }, E::Capture) => to(S::Capture, vec![Capture]),
 
         (S::Capture, E::Captured) => {
-            to(S::Processing { stage: "starting".into(), progress: 0.0, eta_ms: 0 }, vec![Reconstruct])
+            to(S::Processing { stage: ProcessingStage::Starting, progress: 0.0, eta_ms: 0 }, vec![Reconstruct])
         }
         (S::Capture, E::Timeout) => camera_lost(&"the camera gave no photo in time".to_string()),
 
         (S::Processing { .. }, E::Progress { stage, progress, eta_ms }) => {
-            to(S::Processing { stage: stage.clone(), progress: *progress, eta_ms: *eta_ms }, vec![])
+            to(S::Processing { stage: *stage, progress: *progress, eta_ms: *eta_ms }, vec![])
         }
         (S::Processing { .. }, E::Reconstructed { glb_bytes }) => to(S::Preview { glb_bytes: *glb_bytes }, vec![]),
         (S::Processing { .. }, E::ReconstructionFailed(m)) => {
@@ -217,6 +217,24 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
         }
         _ => None,
     }
+}
+
+/// Whether the state waits for the guest (a walk-away timeout that a keep-alive restarts).
+pub fn waits_for_guest(state: &State) -> bool {
+    matches!(
+        state,
+        State::Consent
+            | State::LivePreview { .. }
+            | State::Preview { .. }
+            | State::Done { .. }
+            | State::Error {
+                cause: ErrorCause::ReconstructionFailed
+                    | ErrorCause::NoStick
+                    | ErrorCause::StickFull
+                    | ErrorCause::StickPulled,
+                ..
+            }
+    )
 }
 
 /// Whether a state belongs to an open visit (the guest's data is in the spool).

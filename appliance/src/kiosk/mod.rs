@@ -7,7 +7,8 @@
 //! between inputs); one worker owns the camera and the reconstruction (it may block for seconds); the server has a
 //! reader and a writer per client.
 
-pub mod api;
+/// The local API, a crate of its own (`api/`) so front ends link it without the daemon.
+pub use lifelike_api as api;
 pub mod buttons;
 pub mod cli;
 pub mod config;
@@ -22,15 +23,16 @@ pub mod spool;
 
 use crate::controller::sim::SimulatedController;
 use crate::storage::write_atomically;
-use api::{Body, Command, ErrorCause, Message, OperatorStatus, State};
+use api::{Body, Command, ErrorCause, Health, LoggedError, Message, OperatorStatus, Part, ProcessingStage, State};
 use buttons::Buttons;
 use config::Config;
 use export::sha256_hex;
 use journal::{ExportState, FileRow, Journal};
 use lifelike_core::export::Format;
 use lifelike_core::pipeline::AvatarKind;
-use machine::{Effect, Event, Outcome, in_session, timeout, transition};
-use pipeline::{Booth, Capture, Pipeline};
+use machine::{Effect, Event, Outcome, in_session, timeout, transition, waits_for_guest};
+use pipeline::{Booth, Capture, Pipeline, StageProgress};
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -131,6 +133,7 @@ pub enum WorkerResult {
         vrm: Option<(String, u64)>,
         kind: AvatarKind,
         stage_ms: Vec<(String, f64)>,
+        backend: Option<String>,
     },
     /// Every file of the export on the stick, read back and flushed: (path, sha256, bytes).
     StickFiles(Vec<(String, String, u64)>),
@@ -198,6 +201,17 @@ pub struct Kiosk {
     last_avatar: Option<AvatarKind>,
     /// systemd's watchdog (`WatchdogSec=`): the ping interval (half the timeout) and the last ping.
     watchdog: Option<(Duration, Instant)>,
+    /// The avatar file last sent over the API, so its chunks are read once.
+    avatar_cache: Option<(PathBuf, Arc<Vec<u8>>)>,
+    /// The camera as the worker last reported it: working, and when the last frame came.
+    camera_ok: bool,
+    last_frame: Option<Instant>,
+    /// Where the last geometry stage ran.
+    backend: Option<String>,
+    /// The newest errors first, for the operator.
+    errors: VecDeque<LoggedError>,
+    /// The operator asked the daemon to stop (true: and power off).
+    stopping: Option<bool>,
 }
 
 fn log(message: &str) {
@@ -257,6 +271,12 @@ impl Kiosk {
             buttons,
             last_avatar: None,
             watchdog: sd_notify::watchdog_enabled().map(|timeout| (timeout / 2, Instant::now())),
+            avatar_cache: None,
+            camera_ok: true,
+            last_frame: None,
+            backend: None,
+            errors: VecDeque::new(),
+            stopping: None,
         };
         kiosk.recover()?;
         let state = kiosk.state.clone();
@@ -382,9 +402,20 @@ impl Kiosk {
     }
 
     fn state_message(&self) -> String {
-        let timeout_ms = Some(timeout(&self.state, &self.config.timeouts).as_millis() as u64);
-        let session = if matches!(self.state, State::Done { .. }) { self.closed } else { self.session };
-        Message::new(Body::State { session, state: self.state.clone(), timeout_ms }).to_line()
+        let time_left_ms = Some(self.timeout_left().as_millis() as u64);
+        Message::new(Body::State { session: self.visit(), state: self.state.clone(), time_left_ms }).to_line()
+    }
+
+    /// The visit the current state is about (Done's visit is already closed).
+    fn visit(&self) -> Option<u64> {
+        if matches!(self.state, State::Done { .. }) { self.closed } else { self.session }
+    }
+
+    /// An error for the operator's status (and the log).
+    fn note_error(&mut self, message: String) {
+        let at_s = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        self.errors.push_front(LoggedError { at_s, session: self.visit(), message });
+        self.errors.truncate(api::LAST_ERRORS);
     }
 
     fn broadcast(&mut self, line: String) {
@@ -431,6 +462,18 @@ impl Kiosk {
             self.stage_started = Instant::now();
         }
         self.state = next;
+        if let State::Error { message, .. } = &self.state
+            && changed
+        {
+            let m = format!("{}: {message}", self.state.name());
+            log(&m);
+            self.note_error(m);
+        }
+        match &self.state {
+            State::Error { cause: ErrorCause::CameraLost, .. } => self.camera_ok = false,
+            State::Attract if from == "error_camera_lost" => self.camera_ok = true,
+            _ => {}
+        }
         for effect in t.effects {
             self.apply(effect)?;
         }
@@ -440,7 +483,7 @@ impl Kiosk {
         if let Some(bar) = &self.progress_bar {
             match &self.state {
                 State::Processing { stage, progress, .. } => {
-                    bar.set_message(stage.clone());
+                    bar.set_message(stage.name());
                     bar.set_position((progress * 1000.0) as u64);
                 }
                 s => bar.set_message(s.name().to_string()),
@@ -541,7 +584,76 @@ impl Kiosk {
             rss_kb: rss_kb(),
             open_fds: open_fds(),
             clients: self.clients.len() as u64,
+            health: self.health(),
+            last_errors: self.errors.iter().cloned().collect(),
         })
+    }
+
+    /// One row per part of the booth, from what the daemon has seen (it probes nothing here: the camera belongs
+    /// to the worker, and a GPU is opened by the geometry stage).
+    fn health(&self) -> Vec<Health> {
+        let camera_kind = match self.config.camera {
+            config::CameraSource::Sim => "simulated camera".to_string(),
+            config::CameraSource::V4l2 => format!("V4L2 {}", self.config.real_camera.device.display()),
+            config::CameraSource::DepthAi => "OAK-D through the DepthAI sidecar".to_string(),
+        };
+        let seen = match self.last_frame {
+            Some(t) => format!("last frame {} s ago", t.elapsed().as_secs()),
+            None => "no frame since the daemon started".into(),
+        };
+        let camera = if self.camera_ok {
+            format!("{camera_kind}: {seen}")
+        } else {
+            let why = match &self.state {
+                State::Error { cause: ErrorCause::CameraLost, message } => message.clone(),
+                _ => "lost".into(),
+            };
+            format!("{camera_kind}: {why}")
+        };
+        let gpu = match (&self.backend, self.config.geometry().profile().is_some()) {
+            (_, false) => (true, "geometry stage off in this profile".to_string()),
+            (Some(b), true) if b.starts_with("cpu") => (true, format!("no GPU: the geometry stage ran on {b}")),
+            (Some(b), true) => (true, b.clone()),
+            (None, true) => (true, "not used yet (opened by the first reconstruction)".to_string()),
+        };
+        let free = export::free_bytes(&self.config.spool);
+        let disk = match free {
+            Ok(b) => (b >= MIN_FREE_DISK, format!("{} MB free for the spool and journal", b / 1_000_000)),
+            Err(e) => (false, format!("cannot read the spool's free space: {e}")),
+        };
+        let stick = match export::find_stick(self.config.usb_folder.as_deref()) {
+            Ok(s) => {
+                let free = export::free_bytes(&s.folder).unwrap_or(0);
+                (true, format!("{}: {} MB free", s.folder.display(), free / 1_000_000))
+            }
+            Err(e) => (false, e.message),
+        };
+        vec![
+            Health { part: Part::Camera, ok: self.camera_ok, detail: camera },
+            Health { part: Part::Gpu, ok: gpu.0, detail: gpu.1 },
+            Health { part: Part::Disk, ok: disk.0, detail: disk.1 },
+            Health { part: Part::Stick, ok: stick.0, detail: stick.1 },
+        ]
+    }
+
+    /// The current visit's avatar file and its bytes: the spool's copy in preview, the stick's once done.
+    fn avatar_file(&mut self) -> Result<(u64, Arc<Vec<u8>>), String> {
+        let (session, path) = match (&self.state, self.visit()) {
+            (State::Preview { .. }, Some(s)) => (s, self.spool.dir(s).join(GLB_NAME)),
+            (State::Done { file, .. }, Some(s)) => {
+                let stick = export::find_stick(self.config.usb_folder.as_deref()).map_err(|e| e.message)?;
+                (s, stick.folder.join(file))
+            }
+            _ => return Err(format!("no avatar to send in state {}", self.state.name())),
+        };
+        if let Some((p, bytes)) = &self.avatar_cache
+            && p == &path
+        {
+            return Ok((session, bytes.clone()));
+        }
+        let bytes = Arc::new(std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
+        self.avatar_cache = Some((path, bytes.clone()));
+        Ok((session, bytes))
     }
 
     fn command(&mut self, client: u64, id: u64, command: Command) -> Result<(), String> {
@@ -558,6 +670,48 @@ impl Kiosk {
                     for s in self.spool.purge(&[], Duration::ZERO) {
                         self.journal.files_removed(s, "spool")?;
                     }
+                    self.reply(client, Body::Accepted { id });
+                }
+                return Ok(());
+            }
+            Command::KeepAlive => {
+                if waits_for_guest(&self.state) {
+                    self.entered = Instant::now();
+                    self.reply(client, Body::Accepted { id });
+                    let line = self.state_message();
+                    self.broadcast(line);
+                } else {
+                    let reason = format!("state {} does not wait for the guest", self.state.name());
+                    self.reply(client, Body::Rejected { id, reason });
+                }
+                return Ok(());
+            }
+            Command::Avatar { offset } => {
+                let body = match self.avatar_file() {
+                    Ok((session, bytes)) if offset <= bytes.len() as u64 => {
+                        let start = offset as usize;
+                        let end = (start + api::AVATAR_CHUNK).min(bytes.len());
+                        let data_base64 = api::base64(&bytes[start..end]);
+                        Body::AvatarChunk { id, session, offset, total: bytes.len() as u64, data_base64 }
+                    }
+                    Ok((_, bytes)) => Body::Rejected {
+                        id,
+                        reason: format!("offset {offset} is past the file's {} bytes", bytes.len()),
+                    },
+                    Err(reason) => Body::Rejected { id, reason },
+                };
+                self.reply(client, body);
+                return Ok(());
+            }
+            Command::Shutdown { power_off } => {
+                if in_session(&self.state) {
+                    self.reply(client, Body::Rejected { id, reason: "a guest is in a visit".into() });
+                } else if power_off && self.config.power_off_command.is_empty() {
+                    let reason = "no power_off_command in the config's [api] section".into();
+                    self.reply(client, Body::Rejected { id, reason });
+                } else {
+                    log(if power_off { "the operator powers the booth off" } else { "the operator stops the daemon" });
+                    self.stopping = Some(power_off);
                     self.reply(client, Body::Accepted { id });
                 }
                 return Ok(());
@@ -595,14 +749,22 @@ impl Kiosk {
                 self.fire(Event::Reconstructed { glb_bytes })?;
             }
             WorkerResult::Event(Event::Progress { stage, progress, .. }) => {
-                let eta_ms =
-                    (self.mean_processing_ms - self.stage_started.elapsed().as_secs_f64() * 1e3).max(0.0) as u64;
-                self.fire(Event::Progress { stage, progress, eta_ms })?;
+                let elapsed = self.stage_started.elapsed().as_secs_f64() * 1e3;
+                self.fire(Event::Progress {
+                    stage,
+                    progress,
+                    eta_ms: eta_ms(elapsed, progress, self.mean_processing_ms),
+                })?;
+            }
+            WorkerResult::Event(e @ (Event::CameraBack | Event::PoseGuide(_))) => {
+                self.camera_ok = true;
+                self.fire(e)?;
             }
             WorkerResult::Event(e) => {
                 self.fire(e)?;
             }
             WorkerResult::Frame { width, height, jpeg } => {
+                self.last_frame = Some(Instant::now());
                 if matches!(self.state, State::LivePreview { .. }) {
                     let line =
                         Message::new(Body::PreviewFrame { width, height, jpeg_base64: api::base64(&jpeg) }).to_line();
@@ -615,12 +777,19 @@ impl Kiosk {
                     self.journal.record_file(&row)?;
                 }
             }
-            WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms } => {
+            WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms, backend } => {
                 self.faults.step();
                 let vrm = vrm.as_ref().map(|(sha, bytes)| (sha.as_str(), *bytes));
                 self.journal.set_glb(session, &sha256, bytes, vrm, &kind)?;
-                if let AvatarKind::BodyPrior { reason } = &kind {
-                    log(&format!("visit {session}: body-prior avatar ({reason})"));
+                if let AvatarKind::BodyPrior { reason } = &kind
+                    && self.config.geometry().profile().is_some()
+                {
+                    let m = format!("visit {session}: body-prior avatar ({reason})");
+                    log(&m);
+                    self.note_error(m);
+                }
+                if backend.is_some() {
+                    self.backend = backend;
                 }
                 self.last_avatar = Some(kind);
                 for (stage, ms) in stage_ms {
@@ -710,6 +879,9 @@ impl Kiosk {
                 }
                 Err(RecvTimeoutError::Disconnected) => break,
             }
+            if self.stopping.is_some() {
+                break;
+            }
         }
         for (_, tx) in self.clients.drain(..) {
             let _ = tx.try_send(None);
@@ -717,8 +889,75 @@ impl Kiosk {
         if let Some(bar) = &self.progress_bar {
             bar.finish_and_clear();
         }
+        if self.stopping == Some(true) {
+            let command = &self.config.power_off_command;
+            let status = std::process::Command::new(&command[0]).args(&command[1..]).status();
+            match status {
+                Ok(s) if s.success() => {}
+                Ok(s) => return Err(format!("power off: `{}` exited with {s}", command.join(" "))),
+                Err(e) => return Err(format!("power off: cannot run `{}`: {e}", command.join(" "))),
+            }
+        }
         Ok(())
     }
+
+    /// Whether the operator asked the daemon to stop.
+    pub fn stopped_by_operator(&self) -> bool {
+        self.stopping.is_some()
+    }
+}
+
+/// Each stage's duration (for the journal) and which progress reports go on to the main loop: a stage change,
+/// or a whole percent more (a step may report hundreds of times a second).
+struct StageClock {
+    current: Option<(ProcessingStage, Instant)>,
+    told: f32,
+    done: Vec<(String, f64)>,
+}
+
+impl StageClock {
+    fn new() -> StageClock {
+        StageClock { current: None, told: -1.0, done: Vec::new() }
+    }
+
+    fn tell(&mut self, stage: ProcessingStage, fraction: f32) -> bool {
+        let changed = self.current.map(|c| c.0) != Some(stage);
+        if changed {
+            self.close_stage();
+            self.current = Some((stage, Instant::now()));
+        }
+        if changed || fraction >= self.told + 0.01 {
+            self.told = fraction;
+            return true;
+        }
+        false
+    }
+
+    fn close_stage(&mut self) {
+        if let Some((stage, since)) = self.current.take() {
+            self.done.push((stage.name().to_string(), since.elapsed().as_secs_f64() * 1e3));
+        }
+    }
+
+    fn finish(&mut self) -> Vec<(String, f64)> {
+        self.close_stage();
+        std::mem::take(&mut self.done)
+    }
+}
+
+/// The free space below which the operator's disk row turns red.
+const MIN_FREE_DISK: u64 = 1_000_000_000;
+
+/// Milliseconds left of a reconstruction `elapsed_ms` in and `progress` through: the mean of earlier visits
+/// when there are any (the progress bar's shares are estimates), else what the progress so far says.
+fn eta_ms(elapsed_ms: f64, progress: f32, mean_ms: f64) -> u64 {
+    if mean_ms > 0.0 {
+        return (mean_ms - elapsed_ms).max(0.0) as u64;
+    }
+    if progress < 0.05 {
+        return 0;
+    }
+    (elapsed_ms * (1.0 - progress as f64) / progress as f64).max(0.0) as u64
 }
 
 fn event_name(e: &Event) -> String {
@@ -742,10 +981,13 @@ fn png(frame: &lifelike_core::frame::Frame) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
+/// The live preview's frames: wide enough for a sharp image on half a 1080p screen, about 25 kB as JPEG.
+const PREVIEW_WIDTH: u32 = 480;
+
 fn thumbnail(frame: &lifelike_core::frame::Frame) -> Option<(u32, u32, Vec<u8>)> {
     let (w, h) = frame.rgb.dimensions();
-    let scale = 160.0 / w.max(1) as f32;
-    let (tw, th) = (160, ((h as f32 * scale) as u32).max(1));
+    let scale = PREVIEW_WIDTH as f32 / w.max(1) as f32;
+    let (tw, th) = (PREVIEW_WIDTH, ((h as f32 * scale) as u32).max(1));
     let small = image::imageops::thumbnail(&frame.rgb, tw, th);
     let mut out = Vec::new();
     small.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Jpeg).ok()?;
@@ -853,19 +1095,23 @@ fn worker(
                     continue;
                 };
                 let t = Instant::now();
-                let mut stage_ms = Vec::new();
-                let mut last = (String::from("start"), Instant::now());
+                let clock = Arc::new(std::sync::Mutex::new(StageClock::new()));
+                let progress: StageProgress = {
+                    let (clock, out) = (clock.clone(), out.clone());
+                    Arc::new(move |stage, fraction| {
+                        let tell = clock.lock().map(|mut c| c.tell(stage, fraction)).unwrap_or(false);
+                        if tell {
+                            let result = WorkerResult::Event(Event::Progress { stage, progress: fraction, eta_ms: 0 });
+                            let _ = out.send(Input::Worker { session, result });
+                        }
+                    })
+                };
                 let result = if faults.flag("reconstruct-fail") {
                     Err("reconstruction: injected failure".to_string())
                 } else {
-                    pipeline.reconstruct(&c, &mut |stage, fraction| {
-                        stage_ms.push((last.0.clone(), last.1.elapsed().as_secs_f64() * 1e3));
-                        last = (stage.to_string(), Instant::now());
-                        event(session, Event::Progress { stage: stage.into(), progress: fraction, eta_ms: 0 });
-                    })
+                    pipeline.reconstruct(&c, progress)
                 };
-                stage_ms.push((last.0.clone(), last.1.elapsed().as_secs_f64() * 1e3));
-                stage_ms.retain(|s| s.0 != "start");
+                let mut stage_ms = clock.lock().map(|mut c| c.finish()).unwrap_or_default();
                 stage_ms.push(("processing".into(), t.elapsed().as_secs_f64() * 1e3));
                 let written = result.and_then(|avatar| {
                     let mut rows = Vec::new();
@@ -876,14 +1122,14 @@ fn worker(
                         write_atomically(&path, bytes).map_err(|e| format!("spool {}: {e}", path.display()))?;
                         rows.push(file_row(session, &path, bytes));
                     }
-                    Ok((rows, avatar.kind))
+                    Ok((rows, avatar.kind, avatar.backend))
                 });
                 match written {
-                    Ok((rows, kind)) => {
+                    Ok((rows, kind, backend)) => {
                         send(session, WorkerResult::Files(rows.clone()));
                         let (sha256, bytes) = (rows[0].sha256.clone(), rows[0].bytes);
                         let vrm = rows.get(1).map(|r| (r.sha256.clone(), r.bytes));
-                        send(session, WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms });
+                        send(session, WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms, backend });
                         event(session, Event::Reconstructed { glb_bytes: bytes });
                     }
                     Err(e) => event(session, Event::ReconstructionFailed(e)),

@@ -4,7 +4,7 @@
 //! core's reconstruction (`lifelike_core::pipeline::reconstruct`: body prior, then the geometry stage, falling
 //! back to the body prior with the reason).
 
-use super::api::{Distance, PoseGuide};
+use super::api::{Distance, PoseGuide, ProcessingStage, SKELETON_POINTS};
 use super::config::{CameraFormat, CameraSource, Config};
 use crate::camera::depthai::{DepthAiSource, SidecarConfig};
 use crate::camera::v4l2::{PixelFormat, Preference, V4l2Source};
@@ -22,6 +22,7 @@ use lifelike_core::person::pose::landmark_index;
 use lifelike_core::pipeline::{AvatarKind, StageOptions, reconstruct};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 use std::rc::Rc;
+use std::sync::Arc;
 
 pub trait Booth {
     fn source(&mut self) -> &mut dyn FrameSource;
@@ -50,12 +51,43 @@ pub struct AvatarFile {
     /// `export.format = "both"`: the VRM of the same avatar.
     pub vrm: Option<Vec<u8>>,
     pub kind: AvatarKind,
+    /// Where the geometry stage ran ("wgpu (adapter)" or "cpu"), when it ran: the operator's GPU health.
+    pub backend: Option<String>,
 }
+
+/// Told the stage running and the fraction of the whole reconstruction done (0 to 1), from the worker's thread,
+/// as often as once a step.
+pub type StageProgress = Arc<dyn Fn(ProcessingStage, f32) + Send + Sync>;
 
 pub trait Pipeline {
     fn pose_guide(&mut self, frame: &Frame) -> Result<PoseGuide, String>;
-    /// The avatar; `progress(stage, fraction)` as it goes.
-    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<AvatarFile, String>;
+    /// The avatar, telling `progress` how far it is.
+    fn reconstruct(&mut self, capture: &Capture, progress: StageProgress) -> Result<AvatarFile, String>;
+}
+
+/// Each stage's share of the progress bar: its seconds at the booth profile on the 2-core reference machine
+/// (body fit 3, geometry 25, texture 6, the file 1), over the stages this booth runs.
+pub fn stage_shares(geometry: bool, texture: bool) -> [(ProcessingStage, f32); 4] {
+    let seconds = [
+        (ProcessingStage::BodyFit, 3.0),
+        (ProcessingStage::Geometry, if geometry { 25.0 } else { 0.0 }),
+        (ProcessingStage::Texture, if geometry && texture { 6.0 } else { 0.0 }),
+        (ProcessingStage::Encode, 1.0),
+    ];
+    let total: f32 = seconds.iter().map(|s| s.1).sum();
+    seconds.map(|(stage, s)| (stage, s / total))
+}
+
+/// The whole reconstruction's fraction when `stage` is `within` (0 to 1) done.
+pub fn overall_progress(shares: &[(ProcessingStage, f32); 4], stage: ProcessingStage, within: f32) -> f32 {
+    let mut before = 0.0;
+    for &(s, share) in shares {
+        if s == stage {
+            return (before + share * within.clamp(0.0, 1.0)).min(1.0);
+        }
+        before += share;
+    }
+    before.min(1.0)
 }
 
 pub struct SimBooth {
@@ -235,6 +267,7 @@ impl Pipeline for BoothPipeline {
                 feet_in_frame: false,
                 arms_in_a_pose: false,
                 distance: Distance::TooFar,
+                skeleton: None,
             },
             Some(l) => {
                 let p = |name: &str| landmark_index(name).map(|i| l.landmarks[i]).unwrap_or_default();
@@ -259,12 +292,16 @@ impl Pipeline for BoothPipeline {
                 } else {
                     Distance::Good
                 };
-                PoseGuide { person_found: true, feet_in_frame, arms_in_a_pose, distance }
+                let skeleton = SKELETON_POINTS.map(|name| {
+                    let m = p(name);
+                    [m.x / w as f32, m.y / h as f32, m.visibility]
+                });
+                PoseGuide { person_found: true, feet_in_frame, arms_in_a_pose, distance, skeleton: Some(skeleton) }
             }
         })
     }
 
-    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<AvatarFile, String> {
+    fn reconstruct(&mut self, capture: &Capture, progress: StageProgress) -> Result<AvatarFile, String> {
         let photo = &capture.photo;
         let input = BodyPriorInput {
             photo: &photo.rgb,
@@ -273,17 +310,20 @@ impl Pipeline for BoothPipeline {
             camera: photo.intrinsics.camera(capture.calibration),
             texture_size: self.texture_size,
         };
-        let options = StageOptions { geometry: self.geometry.clone(), ..StageOptions::default() };
-        // The core reports no progress inside the call (yet): one stage name for all of it.
-        progress(if options.geometry.is_some() { "body fit and clothed surface" } else { "body fit" }, 0.0);
+        let mut options = StageOptions { geometry: self.geometry.clone(), ..StageOptions::default() };
+        let shares = stage_shares(options.geometry.is_some(), options.texture.is_some());
+        let told = progress.clone();
+        options.progress = Some(Arc::new(move |stage, within| {
+            let stage = match stage {
+                lifelike_core::progress::Stage::BodyFit => ProcessingStage::BodyFit,
+                lifelike_core::progress::Stage::Geometry => ProcessingStage::Geometry,
+                lifelike_core::progress::Stage::Texture => ProcessingStage::Texture,
+            };
+            told(stage, overall_progress(&shares, stage, within));
+        }));
         let result =
             reconstruct(&self.models, &self.body, &input, &options).map_err(|e| format!("reconstruction: {e}"))?;
-        let stage = match self.format {
-            Format::Glb => "encode GLB",
-            Format::Vrm => "encode VRM",
-            Format::Both => "encode GLB and VRM",
-        };
-        progress(stage, 0.9);
+        progress(ProcessingStage::Encode, overall_progress(&shares, ProcessingStage::Encode, 0.0));
         let (avatar, name) = (&with_clips(&result.avatar, &self.clips), "lifelike-avatar");
         let encoded = match self.format {
             Format::Glb => avatar.to_glb_with(name, &self.rights).map(|g| (g, None)),
@@ -293,7 +333,8 @@ impl Pipeline for BoothPipeline {
                 .and_then(|g| Ok((g, Some(avatar.to_vrm_with(name, &self.rights, &self.licence)?)))),
         };
         let (glb, vrm) = encoded.map_err(|e| format!("avatar export: {e}"))?;
-        Ok(AvatarFile { glb, vrm, kind: result.kind })
+        let backend = result.clothed.as_ref().map(|c| c.report.backend.clone());
+        Ok(AvatarFile { glb, vrm, kind: result.kind, backend })
     }
 }
 
@@ -302,6 +343,26 @@ mod tests {
     use super::*;
     use lifelike_core::body::ShapeParams;
     use lifelike_core::image::LinearImage;
+
+    #[test]
+    fn stage_shares_fill_the_bar_once_in_the_order_the_stages_run() {
+        for (geometry, texture) in [(true, true), (true, false), (false, true), (false, false)] {
+            let shares = stage_shares(geometry, texture);
+            assert!((shares.iter().map(|s| s.1).sum::<f32>() - 1.0).abs() < 1e-6);
+            let mut last = 0.0;
+            for (stage, _) in shares {
+                for within in [0.0, 0.5, 1.0] {
+                    let f = overall_progress(&shares, stage, within);
+                    assert!(f >= last && f <= 1.0, "{stage:?} {within}: {f} after {last}");
+                    last = f;
+                }
+            }
+            assert!((last - 1.0).abs() < 1e-6);
+        }
+        // The booth's stages: the geometry stage holds most of the bar.
+        let booth = stage_shares(true, true);
+        assert!((overall_progress(&booth, ProcessingStage::Texture, 0.0) - 28.0 / 35.0).abs() < 1e-6);
+    }
 
     #[test]
     fn the_file_carries_the_configured_clips_in_their_order_and_nothing_else() {

@@ -3,12 +3,12 @@
 #![allow(dead_code)]
 
 use glam::Affine3A;
-use lifelike_appliance::kiosk::api::{Body, Distance, PoseGuide, State};
+use lifelike_appliance::kiosk::api::{Body, Distance, PoseGuide, ProcessingStage, State};
 use lifelike_appliance::kiosk::config::Config;
 use lifelike_appliance::kiosk::export::sha256_hex;
 use lifelike_appliance::kiosk::guest::Client;
 use lifelike_appliance::kiosk::journal::{ExportState, Journal};
-use lifelike_appliance::kiosk::pipeline::{AvatarFile, Booth, Capture, Pipeline};
+use lifelike_appliance::kiosk::pipeline::{AvatarFile, Booth, Capture, Pipeline, StageProgress};
 use lifelike_appliance::kiosk::{Faults, KioskOptions, export_name, serve};
 use lifelike_core::export::Format;
 use lifelike_core::frame::{Frame, FrameSource, Intrinsics};
@@ -70,16 +70,22 @@ pub struct FakePipeline {
 
 impl Pipeline for FakePipeline {
     fn pose_guide(&mut self, _frame: &Frame) -> Result<PoseGuide, String> {
-        Ok(PoseGuide { person_found: true, feet_in_frame: true, arms_in_a_pose: true, distance: Distance::Good })
+        Ok(PoseGuide {
+            person_found: true,
+            feet_in_frame: true,
+            arms_in_a_pose: true,
+            distance: Distance::Good,
+            skeleton: None,
+        })
     }
-    fn reconstruct(&mut self, capture: &Capture, progress: &mut dyn FnMut(&str, f32)) -> Result<AvatarFile, String> {
-        progress("fit", 0.1);
+    fn reconstruct(&mut self, capture: &Capture, progress: StageProgress) -> Result<AvatarFile, String> {
+        progress(ProcessingStage::BodyFit, 0.1);
         if self.faults.as_ref().is_some_and(|d| d.join("reconstruct-slow").exists()) {
             std::thread::sleep(Duration::from_secs(3));
         }
         let seed = capture.photo.rgb.as_raw()[2] as u64 + 1;
         let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        progress("encode", 0.9);
+        progress(ProcessingStage::Encode, 0.9);
         let mut bytes = |n: usize| -> Vec<u8> {
             (0..n)
                 .map(|_| {
@@ -92,7 +98,7 @@ impl Pipeline for FakePipeline {
         };
         let glb = bytes(GLB_BYTES);
         let vrm = self.vrm.then(|| bytes(GLB_BYTES + (1 << 20)));
-        Ok(AvatarFile { glb, vrm, kind: AvatarKind::BodyPrior { reason: "stand-in pipeline".into() } })
+        Ok(AvatarFile { glb, vrm, kind: AvatarKind::BodyPrior { reason: "stand-in pipeline".into() }, backend: None })
     }
 }
 

@@ -225,6 +225,8 @@ pub struct GeometryInput<'a> {
     pub depth: Option<&'a DepthImage>,
     pub normal_cue: Option<&'a dyn NormalCue>,
     pub signals: Signals,
+    /// Told how far the stage is (setup, then the steps).
+    pub progress: Option<crate::progress::Progress<'a>>,
 }
 
 /// Loss values at one step (unweighted).
@@ -734,6 +736,10 @@ pub fn reconstruct_geometry_on(
     let mut mark = vec![u32::MAX; state.grid.vertices.len()];
     let total = profile.t_coarse + profile.t_fine;
     let mut phase_start = Instant::now();
+    let steps_started = Instant::now();
+    // The setup before the steps takes about a tenth of the stage at the booth profile.
+    const SETUP_SHARE: f32 = 0.1;
+    crate::progress::report(input.progress, crate::progress::Stage::Geometry, SETUP_SHARE);
     let mut step = 0;
     let mut cache: Option<Evaluated> = None;
     let (mut band, mut x_band): (Vec<u32>, Vec<f32>) = (Vec::new(), Vec::new());
@@ -769,6 +775,14 @@ pub fn reconstruct_geometry_on(
             report.stopped_by_time = true;
             break;
         }
+        let by_steps = step as f32 / total as f32;
+        let by_time = steps_started.elapsed().as_secs_f32()
+            / deadline.saturating_duration_since(steps_started).as_secs_f32().max(1e-3);
+        crate::progress::report(
+            input.progress,
+            crate::progress::Stage::Geometry,
+            SETUP_SHARE + (1.0 - SETUP_SHARE) * by_steps.max(by_time),
+        );
         let clock = Instant::now();
         let refresh = cache.is_none() || step % FULL_EVALUATION_EVERY == 0 || step == profile.t_coarse;
         if refresh {

@@ -252,6 +252,8 @@ pub struct TextureInput<'a> {
     pub mask: &'a PersonMask,
     pub lighting: Lighting,
     pub size: u32,
+    /// Told how far the steps are.
+    pub progress: Option<crate::progress::Progress<'a>>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -684,6 +686,12 @@ pub fn reconstruct_texture(
         if started.elapsed() > profile.time_budget {
             break;
         }
+        let by_time = started.elapsed().as_secs_f32() / profile.time_budget.as_secs_f32().max(1e-3);
+        crate::progress::report(
+            input.progress,
+            crate::progress::Stage::Texture,
+            (step as f32 / profile.steps as f32).max(by_time),
+        );
         grads.zero();
         // L_recon on a batch of the trusted pixels.
         x.clear();

@@ -1,6 +1,6 @@
 //! The local API between the kiosk daemon and its front end: one JSON object per line over a Unix socket, every
-//! object carrying the schema version `v`. This module depends on serde alone so that the UI crate can depend
-//! on it (or it can move into its own crate) without pulling in the daemon.
+//! object carrying the schema version `v`. A crate of its own with serde alone, so that a front end (the
+//! touchscreen UI, an operator's tool) links these types and not the daemon.
 //!
 //! Client -> daemon: [`Request`]. Daemon -> client: [`Message`] (replies to requests and a stream of events,
 //! starting with the current state on connect). A line that is not valid JSON, has another version, or is longer
@@ -8,8 +8,15 @@
 
 use serde::{Deserialize, Serialize};
 
-/// The schema version. A change that old clients cannot read bumps it.
-pub const VERSION: u32 = 1;
+/// The schema version. A change that old clients cannot read bumps it. 2: stage keys, time left, the avatar over
+/// the socket, keep-alive, the guest's skeleton, health and shutdown.
+pub const VERSION: u32 = 2;
+/// Where the daemon listens unless its config says otherwise (`[api] socket`).
+pub const DEFAULT_SOCKET: &str = "/run/lifelike/kiosk.sock";
+/// The socket's name inside a sandbox folder (`lifelike kiosk --dir`).
+pub const SANDBOX_SOCKET: &str = "kiosk.sock";
+/// The most bytes of a file one [`Body::AvatarChunk`] carries: base64 of it stays under [`MAX_LINE`].
+pub const AVATAR_CHUNK: usize = 3 * 60 * 1024;
 /// The longest line either side sends (preview frames included), bytes without the newline.
 pub const MAX_LINE: usize = 256 * 1024;
 
@@ -29,8 +36,9 @@ pub enum State {
         seconds_left: u32,
     },
     Capture,
+    /// `progress`: of the whole reconstruction, 0 to 1; `eta_ms`: 0 while the daemon cannot tell yet.
     Processing {
-        stage: String,
+        stage: ProcessingStage,
         progress: f32,
         eta_ms: u64,
     },
@@ -74,6 +82,33 @@ impl State {
     }
 }
 
+/// What the reconstruction is doing: a key for the screen's wording, in the order the stages run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProcessingStage {
+    Starting,
+    /// Person mask, landmarks and the body model fitted to them.
+    BodyFit,
+    /// TeCH's geometry stage: the clothed shape.
+    Geometry,
+    /// TeCH's texture stage: the colours, the unseen side included.
+    Texture,
+    /// The rigged, animated file written.
+    Encode,
+}
+
+impl ProcessingStage {
+    pub fn name(self) -> &'static str {
+        match self {
+            ProcessingStage::Starting => "starting",
+            ProcessingStage::BodyFit => "body fit",
+            ProcessingStage::Geometry => "clothed shape",
+            ProcessingStage::Texture => "colours",
+            ProcessingStage::Encode => "writing the file",
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ErrorCause {
@@ -99,7 +134,32 @@ pub struct PoseGuide {
     pub feet_in_frame: bool,
     pub arms_in_a_pose: bool,
     pub distance: Distance,
+    /// The guest's own skeleton in the preview frame, [`SKELETON_POINTS`] in order: x and y as fractions of the
+    /// frame's width and height (y down), then the detector's visibility 0-1. None: nobody found.
+    #[serde(default)]
+    pub skeleton: Option<[[f32; 3]; SKELETON_POINTS.len()]>,
 }
+
+/// The points of [`PoseGuide::skeleton`], BlazePose's names.
+pub const SKELETON_POINTS: [&str; 13] = [
+    "nose",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+];
+
+/// The bones to draw between [`SKELETON_POINTS`] (indices).
+pub const SKELETON_BONES: [(usize, usize); 12] =
+    [(1, 2), (1, 3), (3, 5), (2, 4), (4, 6), (1, 7), (2, 8), (7, 8), (7, 9), (9, 11), (8, 10), (10, 12)];
 
 impl PoseGuide {
     pub fn ready(&self) -> bool {
@@ -129,10 +189,25 @@ pub enum Command {
     Delete,
     /// Leave an error state the way it offers (retry for a stick error).
     Dismiss,
-    /// The operator's view: counters, spool, stick.
+    /// The guest is still there (touching the screen, turning the avatar): the state's walk-away timeout starts
+    /// again. Accepted in the states that wait for the guest, rejected elsewhere.
+    KeepAlive,
+    /// Up to [`AVATAR_CHUNK`] bytes of the current visit's avatar from `offset`: the spool's file in preview,
+    /// the file read back from the stick once done. Replied to with [`Body::AvatarChunk`].
+    Avatar {
+        #[serde(default)]
+        offset: u64,
+    },
+    /// The operator's view: counters, spool, stick, health, the last errors.
     Status,
     /// The operator empties the spool (refused while a guest is in a session).
     WipeSpool,
+    /// The operator stops the daemon (refused while a guest is in a session); with `power_off` the daemon then
+    /// runs the config's `power_off_command`.
+    Shutdown {
+        #[serde(default)]
+        power_off: bool,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -145,11 +220,13 @@ pub struct Message {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Body {
-    /// The state changed (or, on connect, what it is); `session` is the journal's id of the visit.
+    /// The state changed (or, on connect, what it is); `session` is the journal's id of the visit;
+    /// `time_left_ms`: how long until the state times out, counted from this message (a client that connects
+    /// late or a keep-alive gets what is really left).
     State {
         session: Option<u64>,
         state: State,
-        timeout_ms: Option<u64>,
+        time_left_ms: Option<u64>,
     },
     /// A small JPEG of the live view, base64.
     PreviewFrame {
@@ -167,6 +244,14 @@ pub enum Body {
     Status {
         id: u64,
         status: OperatorStatus,
+    },
+    /// Part of the avatar file ([`Command::Avatar`]): `data_base64` holds bytes `offset..` of `total`.
+    AvatarChunk {
+        id: u64,
+        session: u64,
+        offset: u64,
+        total: u64,
+        data_base64: String,
     },
     /// The line could not be read; the daemon closes the connection after this.
     ProtocolError {
@@ -199,6 +284,43 @@ pub struct OperatorStatus {
     pub rss_kb: u64,
     pub open_fds: u64,
     pub clients: u64,
+    /// One row per part of the booth, in a fixed order.
+    #[serde(default)]
+    pub health: Vec<Health>,
+    /// The newest errors, newest first (at most [`LAST_ERRORS`]).
+    #[serde(default)]
+    pub last_errors: Vec<LoggedError>,
+}
+
+/// How many errors the status keeps.
+pub const LAST_ERRORS: usize = 8;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Part {
+    /// The camera (and the DepthAI sidecar, for an OAK-D).
+    Camera,
+    /// Where the geometry stage runs: a GPU, or the CPU.
+    Gpu,
+    /// The disk the spool and journal are on.
+    Disk,
+    Stick,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    pub part: Part,
+    pub ok: bool,
+    /// What the daemon knows, in a line (device, last frame, free bytes...).
+    pub detail: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LoggedError {
+    /// Seconds since the Unix epoch.
+    pub at_s: u64,
+    pub session: Option<u64>,
+    pub message: String,
 }
 
 impl Request {
@@ -248,7 +370,7 @@ pub fn parse_message(line: &str) -> Result<Message, String> {
     Ok(message)
 }
 
-/// Standard base64 (RFC 4648) for preview frames; small enough not to need a crate.
+/// Standard base64 (RFC 4648) for preview frames and avatar chunks; small enough not to need a crate.
 pub fn base64(bytes: &[u8]) -> String {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
@@ -266,6 +388,40 @@ pub fn base64(bytes: &[u8]) -> String {
     out
 }
 
+/// Standard base64 (RFC 4648, with padding), the inverse of [`base64`].
+pub fn base64_decode(s: &str) -> Result<Vec<u8>, String> {
+    fn value(c: u8) -> Option<u32> {
+        Some(match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' => 62,
+            b'/' => 63,
+            _ => return None,
+        } as u32)
+    }
+    let bytes = s.as_bytes();
+    if bytes.len() % 4 != 0 {
+        return Err(format!("base64 of length {} is not a multiple of 4", bytes.len()));
+    }
+    let mut out = Vec::with_capacity(bytes.len() / 4 * 3);
+    for (k, chunk) in bytes.chunks(4).enumerate() {
+        let last = k == bytes.len() / 4 - 1;
+        let pad = chunk.iter().rev().take_while(|&&c| c == b'=').count();
+        if pad > 2 || (pad > 0 && !last) {
+            return Err("misplaced base64 padding".into());
+        }
+        let mut n = 0u32;
+        for &c in &chunk[..4 - pad] {
+            n = n << 6 | value(c).ok_or_else(|| format!("`{}` is not base64", c as char))?;
+        }
+        n <<= 6 * pad as u32;
+        let b = [(n >> 16) as u8, (n >> 8) as u8, n as u8];
+        out.extend_from_slice(&b[..3 - pad]);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -273,16 +429,59 @@ mod tests {
     #[test]
     fn lines_round_trip_and_versions_are_checked() {
         let line = Request::new(7, Command::Export).to_line();
-        assert_eq!(line, "{\"v\":1,\"id\":7,\"cmd\":\"export\"}\n");
+        assert_eq!(line, "{\"v\":2,\"id\":7,\"cmd\":\"export\"}\n");
         assert_eq!(parse_request(line.trim_end().as_bytes()).unwrap(), Request::new(7, Command::Export));
-        assert!(parse_request(b"{\"v\":2,\"cmd\":\"export\"}").unwrap_err().contains("version 2"));
-        assert!(parse_request(b"{\"v\":1,\"cmd\":\"fly\"}").unwrap_err().contains("not a request"));
+        assert!(parse_request(b"{\"v\":1,\"cmd\":\"export\"}").unwrap_err().contains("version 1"));
+        assert!(parse_request(b"{\"v\":2,\"cmd\":\"fly\"}").unwrap_err().contains("not a request"));
+        // Fields a client may leave out.
+        let chunk = parse_request(b"{\"v\":2,\"cmd\":\"avatar\"}").unwrap();
+        assert_eq!(chunk.command, Command::Avatar { offset: 0 });
         let m = Message::new(Body::State {
             session: Some(3),
-            state: State::Processing { stage: "fit".into(), progress: 0.5, eta_ms: 900 },
-            timeout_ms: None,
+            state: State::Processing { stage: ProcessingStage::Geometry, progress: 0.5, eta_ms: 900 },
+            time_left_ms: None,
         });
         assert_eq!(parse_message(m.to_line().trim_end()).unwrap(), m);
+    }
+
+    #[test]
+    fn a_whole_avatar_chunk_fits_in_one_line() {
+        let data = vec![0xffu8; AVATAR_CHUNK];
+        let m = Message::new(Body::AvatarChunk {
+            id: u64::MAX,
+            session: u64::MAX,
+            offset: u64::MAX,
+            total: u64::MAX,
+            data_base64: base64(&data),
+        });
+        assert!(m.to_line().len() - 1 <= MAX_LINE, "{} bytes", m.to_line().len());
+    }
+
+    #[test]
+    fn skeleton_bones_join_named_points() {
+        for (a, b) in SKELETON_BONES {
+            assert!(a < SKELETON_POINTS.len() && b < SKELETON_POINTS.len() && a != b);
+        }
+        let g = PoseGuide {
+            person_found: true,
+            feet_in_frame: true,
+            arms_in_a_pose: true,
+            distance: Distance::Good,
+            skeleton: Some([[0.5, 0.25, 1.0]; SKELETON_POINTS.len()]),
+        };
+        let line = serde_json::to_string(&g).unwrap();
+        assert_eq!(serde_json::from_str::<PoseGuide>(&line).unwrap(), g);
+    }
+
+    #[test]
+    fn base64_round_trips_and_refuses_garbage() {
+        for n in 0..40usize {
+            let data: Vec<u8> = (0..n).map(|i| (i * 37 + 11) as u8).collect();
+            assert_eq!(base64_decode(&base64(&data)).unwrap(), data);
+        }
+        assert!(base64_decode("Zm9").is_err());
+        assert!(base64_decode("Zm=v").is_err());
+        assert!(base64_decode("Zm9v!A==").is_err());
     }
 
     #[test]
