@@ -29,6 +29,7 @@ const FILES: &[(&str, &str, u32)] = &[
     ("systemd/70-lifelike.rules", "usr/lib/udev/rules.d/70-lifelike.rules", 0o644),
     ("systemd/lifelike.sysusers", "usr/lib/sysusers.d/lifelike.conf", 0o644),
     ("systemd/lifelike.tmpfiles", "usr/lib/tmpfiles.d/lifelike.conf", 0o644),
+    ("systemd/50-lifelike-poweroff.rules", "usr/share/polkit-1/rules.d/50-lifelike-poweroff.rules", 0o644),
     ("systemd/README.md", "usr/share/doc/lifelike/README.md", 0o644),
     ("appliance/sidecar/lifelike_depthai.py", "usr/lib/lifelike/sidecar/lifelike_depthai.py", 0o755),
 ];
@@ -167,6 +168,7 @@ mod tests {
             "usr/lib/udev/rules.d/70-lifelike.rules",
             "usr/lib/sysusers.d/lifelike.conf",
             "usr/lib/tmpfiles.d/lifelike.conf",
+            "usr/share/polkit-1/rules.d/50-lifelike-poweroff.rules",
             "usr/lib/lifelike/sidecar/lifelike_depthai.py",
             "usr/share/lifelike/models/manifest.json",
             "usr/share/lifelike/assets/body/hm08.json",
