@@ -41,10 +41,20 @@ const MODEL_VIEWER_PACKAGES: &[(&str, &str)] = &[("@google/model-viewer", "4.4.0
 /// Debian packages needed whatever is on PATH: the Vulkan software driver (the wgpu tests); libclang for the
 /// `v4l` crate's bindgen; systemd and udev for `systemd-analyze` and `udevadm verify` on the units and rules;
 /// python3-venv for the DepthAI sidecar's environment; cage, the kiosk compositor the UI unit starts (so
-/// `systemd-analyze verify` checks that unit against the real binary); chromium, where the avatar is opened in
-/// three.js and model-viewer.
-const DEBIAN_PACKAGES: &[&str] =
-    &["mesa-vulkan-drivers", "libvulkan1", "libclang-dev", "systemd", "udev", "python3-venv", "cage", "chromium"];
+/// `systemd-analyze verify` checks that unit against the real binary, and the UI is tested under it) with xwayland,
+/// without which Debian's cage 0.1.4 refuses to start at all; chromium, where the avatar is opened in three.js and
+/// model-viewer.
+const DEBIAN_PACKAGES: &[&str] = &[
+    "mesa-vulkan-drivers",
+    "libvulkan1",
+    "libclang-dev",
+    "systemd",
+    "udev",
+    "python3-venv",
+    "cage",
+    "xwayland",
+    "chromium",
+];
 
 /// Commands needed on PATH, with the Debian package that provides each.
 const COMMANDS: &[(&str, &str)] = &[("node", "nodejs"), ("npm", "npm"), ("python3", "python3")];
