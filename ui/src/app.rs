@@ -155,6 +155,9 @@ pub struct BoothUi {
     /// Stop (false) or power off (true) pressed once on the operator page: a second press within a few seconds
     /// sends it.
     shutdown_armed: Option<(bool, f64)>,
+    /// The 3D preview through the wgpu paint callback ([`crate::avatar_gpu::install`] was called on the render
+    /// state); otherwise the CPU renderer's picture.
+    pub gpu_preview: bool,
 }
 
 impl BoothUi {
@@ -187,6 +190,7 @@ impl BoothUi {
             keep_alives: 0,
             refused: None,
             shutdown_armed: None,
+            gpu_preview: false,
         }
     }
 
@@ -430,7 +434,18 @@ impl BoothUi {
         let view = View { yaw: (now * 0.7) as f32, clip: None, time: 0.0 };
         if let Some(m) = self.attract.model.clone() {
             let rect = figure.shrink(l.s * 0.04);
-            draw_avatar(ui, &mut self.attract, &m, view, rect, self.cfg.render_scale, BG, &mut self.last_render_ms);
+            let gpu = self.gpu_preview;
+            draw_avatar(
+                ui,
+                &mut self.attract,
+                &m,
+                view,
+                rect,
+                self.cfg.render_scale,
+                BG,
+                gpu,
+                &mut self.last_render_ms,
+            );
         }
         let p = ui.painter();
         let x = words.center().x;
@@ -690,6 +705,7 @@ impl BoothUi {
                 stage.shrink(8.0),
                 self.cfg.render_scale,
                 PANEL,
+                self.gpu_preview,
                 &mut self.last_render_ms,
             );
         } else {
@@ -777,7 +793,8 @@ impl BoothUi {
             && stage.height() > l.s * 0.15
         {
             let v = View { yaw: (now * 0.8) as f32, clip: self.clip.and_then(|c| m.clip_index(c)), time: now as f32 };
-            draw_avatar(ui, &mut self.avatar, &m, v, stage, self.cfg.render_scale, BG, &mut self.last_render_ms);
+            let gpu = self.gpu_preview;
+            draw_avatar(ui, &mut self.avatar, &m, v, stage, self.cfg.render_scale, BG, gpu, &mut self.last_render_ms);
         }
         if l.button_at(ui, finish, self.t(Text::DoneFinish), GREEN, true).clicked() {
             self.act(Command::Dismiss);
@@ -1322,19 +1339,33 @@ fn stick_icon(p: &egui::Painter, c: Pos2, size: f32, colour: Color32) {
 }
 
 /// Renders the avatar with the CPU rasterizer when the view changed, and shows it in `rect`.
+#[allow(clippy::too_many_arguments)]
 fn draw_avatar(
     ui: &mut egui::Ui,
     slot: &mut AvatarSlot,
-    model: &AvatarModel,
+    model: &Arc<AvatarModel>,
     view: View,
     rect: Rect,
     scale: f32,
     background: Color32,
+    gpu: bool,
     last_ms: &mut f64,
 ) {
     let ppp = ui.ctx().pixels_per_point();
     let w = ((rect.width() * ppp * scale) as u32).max(16);
     let h = ((rect.height() * ppp * scale) as u32).max(16);
+    if gpu {
+        // Drawn by the GPU when egui renders the frame: the posing is the only CPU work, in the callback.
+        let paint = crate::avatar_gpu::AvatarPaint {
+            model: model.clone(),
+            view,
+            size: [w, h],
+            background: [background.r(), background.g(), background.b()],
+        };
+        ui.painter().add(eframe::egui_wgpu::Callback::new_paint_callback(rect, paint));
+        *last_ms = 0.0;
+        return;
+    }
     if slot.drawn != Some((view, [w, h])) || slot.texture.is_none() {
         let t = std::time::Instant::now();
         let rgba = crate::avatar::render(model, &view, w, h, [background.r(), background.g(), background.b()]);

@@ -272,6 +272,11 @@ impl AvatarModel {
         (p, n)
     }
 
+    /// The base colour texture, sRGB RGB8, and its size.
+    pub fn texture(&self) -> (&[u8], (u32, u32)) {
+        (&self.texture, self.tex_size)
+    }
+
     fn albedo(&self, uv: Vec2) -> [f32; 3] {
         let (w, h) = self.tex_size;
         let x = ((uv.x.fract() + 1.0).fract() * w as f32) as u32;
@@ -303,10 +308,9 @@ pub struct View {
     pub time: f32,
 }
 
-/// Draws the avatar into `width` x `height` RGBA8 pixels on `background` (sRGB; alpha is 255 everywhere).
-pub fn render(model: &AvatarModel, view: &View, width: u32, height: u32, background: [u8; 3]) -> Vec<u8> {
-    let m = model.joint_matrices(view.clip, view.time);
-    let (positions, normals) = model.skin(&m);
+/// The preview's camera for a `width` x `height` picture of the avatar, and its light (a unit vector towards it):
+/// the same for the CPU and the wgpu preview.
+pub fn framing(model: &AvatarModel, view: &View, width: u32, height: u32) -> (Camera, Vec3) {
     let (lo, hi) = model.bounds;
     let centre = 0.5 * (lo + hi);
     // Frame the bind pose's height (clips stay near it) with some room, whatever the aspect.
@@ -318,11 +322,18 @@ pub fn render(model: &AvatarModel, view: &View, width: u32, height: u32, backgro
     let distance = needed / (0.5 * fov_y.to_radians()).tan() + 0.5 * (hi.z - lo.z);
     let eye = centre + distance * Vec3::new(view.yaw.sin(), 0.0, view.yaw.cos());
     let camera = Camera::look_at(eye, centre, Vec3::Y, width, height, fov_y);
-    let r = rasterize_parallel(&camera, &positions, &model.triangles);
     // A light over the viewer's right shoulder, turning with the camera.
     let to_eye = (eye - centre).normalize();
     let right = Vec3::Y.cross(to_eye).normalize();
-    let light = (to_eye + 0.4 * right + 0.6 * Vec3::Y).normalize();
+    (camera, (to_eye + 0.4 * right + 0.6 * Vec3::Y).normalize())
+}
+
+/// Draws the avatar into `width` x `height` RGBA8 pixels on `background` (sRGB; alpha is 255 everywhere).
+pub fn render(model: &AvatarModel, view: &View, width: u32, height: u32, background: [u8; 3]) -> Vec<u8> {
+    let m = model.joint_matrices(view.clip, view.time);
+    let (positions, normals) = model.skin(&m);
+    let (camera, light) = framing(model, view, width, height);
+    let r = rasterize_parallel(&camera, &positions, &model.triangles);
     let mut out = vec![0u8; (width * height * 4) as usize];
     for (i, px) in out.chunks_exact_mut(4).enumerate() {
         let t = r.triangle[i];

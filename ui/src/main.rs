@@ -68,6 +68,11 @@ fn run() -> Result<(), String> {
         Box::new(move |cc| {
             let client = start_client(&cfg, &cc.egui_ctx);
             let mut booth = BoothUi::new(cfg, Some(client));
+            // The 3D preview on the GPU where eframe runs on wgpu; the CPU renderer otherwise.
+            if let Some(render_state) = &cc.wgpu_render_state {
+                lifelike_ui::avatar_gpu::install(render_state);
+                booth.gpu_preview = true;
+            }
             // The attract loop's figure: the body model exported and read back like a guest's avatar.
             match lifelike_ui::avatar::sample_glb().and_then(|b| lifelike_ui::avatar::AvatarModel::from_glb(&b)) {
                 Ok(m) => booth.set_attract_model(Arc::new(m)),
