@@ -260,7 +260,8 @@ fn each_primitive_keeps_its_own_material() {
 
 /// KHR_mesh_quantization (gltfpack's default output): 16-bit normalized positions placed by their node's scale
 /// and translation, 16-bit texture coordinates scaled back by KHR_texture_transform; read as the float file is.
-/// An extension the loader cannot read (meshopt compression) is an error naming the file and the extension.
+/// A WebP-only texture (EXT_texture_webp) reads as its PNG. An extension the loader cannot read (meshopt
+/// compression) is an error naming the file and the extension.
 #[test]
 fn a_quantized_subject_reads_as_its_float_original() {
     let quantize = |v: f32| (v.clamp(0.0, 1.0) * 65535.0).round() as u16;
@@ -283,7 +284,7 @@ fn a_quantized_subject_reads_as_its_float_original() {
     for i in [0u16, 1, 2, 0, 2, 3] {
         bin.extend(i.to_le_bytes());
     }
-    let texture = image::RgbImage::from_pixel(2, 2, image::Rgb([200, 100, 50]));
+    let texture = image::RgbImage::from_fn(2, 2, |x, y| image::Rgb([200 - 90 * x as u8, 100 + 60 * y as u8, 50]));
     let mut png = Vec::new();
     texture.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
     let png_offset = bin.len();
@@ -326,6 +327,24 @@ fn a_quantized_subject_reads_as_its_float_original() {
         assert!(q.distance(*f) < 1e-4, "uv {q} vs {f}");
     }
     assert_eq!((albedo.width, albedo.height), (2, 2));
+
+    // The same texture as a lossless WebP only (EXT_texture_webp, no PNG fallback): the same albedo.
+    let mut webp = Vec::new();
+    texture.write_with_encoder(image::codecs::webp::WebPEncoder::new_lossless(&mut webp)).unwrap();
+    let mut webp_bin = bin[..png_offset].to_vec();
+    webp_bin.extend(&webp);
+    let mut webp_json = json.clone();
+    webp_json["extensionsUsed"] = json!(["KHR_mesh_quantization", "KHR_texture_transform", "EXT_texture_webp"]);
+    webp_json["extensionsRequired"] = json!(["KHR_mesh_quantization", "KHR_texture_transform", "EXT_texture_webp"]);
+    webp_json["textures"] = json!([{"extensions": {"EXT_texture_webp": {"source": 0}}}]);
+    webp_json["images"] = json!([{"bufferView": 3, "mimeType": "image/webp"}]);
+    webp_json["bufferViews"][3]["byteLength"] = json!(webp.len());
+    webp_json["buffers"][0]["byteLength"] = json!(webp_bin.len());
+    let (from_webp, webp_albedo) = load_mesh_file(&write("webp.glb", &webp_json, &webp_bin)).unwrap();
+    assert_eq!(from_webp.positions, quantized.positions);
+    assert_eq!((webp_albedo.width, webp_albedo.height), (2, 2));
+    assert_eq!(webp_albedo.pixels, albedo.pixels, "the WebP texture decodes to the PNG's colours");
+    assert!(albedo.pixels[0] != albedo.pixels[3], "a texture of four colours");
 
     // Meshopt compression is not decoded: a clear error, not a crash or a blank subject.
     let mut json = json;

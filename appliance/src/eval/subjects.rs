@@ -325,11 +325,13 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
 }
 
 /// Extensions a subject file may require beyond what the glTF reader knows: KHR_mesh_quantization only widens the
-/// component types of vertex attributes, which [`accessor_f32`] reads.
-const READ_HERE: [&str; 1] = ["KHR_mesh_quantization"];
+/// component types of vertex attributes, which [`accessor_f32`] reads; EXT_texture_webp names a WebP image as a
+/// texture's source, which [`decode_images`] decodes.
+const READ_HERE: [&str; 2] = ["KHR_mesh_quantization", "EXT_texture_webp"];
 
-/// The document, buffers and images of a glTF or GLB file; a file that requires KHR_mesh_quantization is read too
-/// (the requirement taken off before the reader validates it).
+/// The document, buffers and images of a glTF or GLB file; a file that requires KHR_mesh_quantization or
+/// EXT_texture_webp is read too (the requirement taken off, and a WebP-only texture given its WebP image as its
+/// source, before the reader validates the file).
 fn import(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>, Vec<gltf::image::Data>), String> {
     let unreadable = |e: &dyn std::fmt::Display| format!("{}: not a readable glTF file: {e}", path.display());
     let bytes = std::fs::read(path).map_err(|e| unreadable(&e))?;
@@ -338,12 +340,26 @@ fn import(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>, Vec<g
         Err(first) => {
             let (json, blob) = split_glb(&bytes).ok_or_else(|| unreadable(&first))?;
             let mut root: serde_json::Value = serde_json::from_slice(json).map_err(|_| unreadable(&first))?;
-            let required = root.get_mut("extensionsRequired").and_then(|r| r.as_array_mut());
-            let Some(required) = required.filter(|r| r.iter().any(|e| READ_HERE.contains(&e.as_str().unwrap_or(""))))
-            else {
+            let mut patched = false;
+            if let Some(required) = root.get_mut("extensionsRequired").and_then(|r| r.as_array_mut()) {
+                let before = required.len();
+                required.retain(|e| !READ_HERE.contains(&e.as_str().unwrap_or("")));
+                patched |= required.len() < before;
+            }
+            // A texture with only a WebP image: that image is its source (with a PNG/JPEG fallback the fallback is
+            // read, and the WebP left alone).
+            for texture in root.get_mut("textures").and_then(|t| t.as_array_mut()).into_iter().flatten() {
+                let webp = texture.pointer("/extensions/EXT_texture_webp/source").cloned();
+                if let (Some(source), None) = (webp, texture.get("source"))
+                    && let Some(t) = texture.as_object_mut()
+                {
+                    t.insert("source".into(), source);
+                    patched = true;
+                }
+            }
+            if !patched {
                 return Err(unreadable(&first));
-            };
-            required.retain(|e| !READ_HERE.contains(&e.as_str().unwrap_or("")));
+            }
             let json = serde_json::to_vec(&root).map_err(|e| unreadable(&e))?;
             let document = gltf::Gltf::from_slice(&json).map_err(|e| unreadable(&e))?.document;
             gltf::Gltf { document, blob: blob.map(<[u8]>::to_vec) }
@@ -351,8 +367,44 @@ fn import(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>, Vec<g
     };
     let base = path.parent();
     let buffers = gltf::import_buffers(&gltf.document, base, gltf.blob).map_err(|e| unreadable(&e))?;
-    let images = gltf::import_images(&gltf.document, base, &buffers).map_err(|e| unreadable(&e))?;
+    let images = decode_images(&gltf.document, base, &buffers).map_err(|e| unreadable(&e))?;
     Ok((gltf.document, buffers, images))
+}
+
+/// Every image of the document, decoded to RGBA8: PNG, JPEG or WebP (EXT_texture_webp), from a buffer view, a
+/// data URI or a file beside the glTF.
+fn decode_images(
+    document: &gltf::Document,
+    base: Option<&Path>,
+    buffers: &[gltf::buffer::Data],
+) -> Result<Vec<gltf::image::Data>, String> {
+    document
+        .images()
+        .map(|image| {
+            let which = format!("image {}", image.index());
+            let bytes: Vec<u8> = match image.source() {
+                gltf::image::Source::View { view, .. } => {
+                    let buffer = buffers.get(view.buffer().index()).ok_or(format!("{which}: no buffer"))?;
+                    let range = view.offset()..view.offset() + view.length();
+                    buffer.get(range).ok_or(format!("{which}: its buffer view is out of range"))?.to_vec()
+                }
+                gltf::image::Source::Uri { uri, .. } => match uri.strip_prefix("data:") {
+                    Some(data) => {
+                        let (_, payload) =
+                            data.split_once(";base64,").ok_or(format!("{which}: not a base64 data URI"))?;
+                        lifelike_api::base64_decode(payload).map_err(|e| format!("{which}: {e}"))?
+                    }
+                    None => {
+                        let path = base.unwrap_or(Path::new(".")).join(uri);
+                        std::fs::read(&path).map_err(|e| format!("{which}: {}: {e}", path.display()))?
+                    }
+                },
+            };
+            let decoded = image::load_from_memory(&bytes).map_err(|e| format!("{which}: {e}"))?.to_rgba8();
+            let (width, height) = decoded.dimensions();
+            Ok(gltf::image::Data { pixels: decoded.into_raw(), format: gltf::image::Format::R8G8B8A8, width, height })
+        })
+        .collect()
 }
 
 /// A GLB's JSON and binary chunks, or a glTF file's JSON alone.
