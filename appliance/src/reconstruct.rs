@@ -79,7 +79,7 @@ pub struct ReconstructOptions {
 /// Bundle folders (see `lifelike_core::guidance::bundle`): a diffusion model switches L_SDS on in the stages whose
 /// profile weights it; a parser and a VQA model together describe the guest for its prompt (without them the
 /// prompt is "a sks person").
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct GuidanceBundles {
     pub diffusion: Option<PathBuf>,
     pub parser: Option<PathBuf>,
@@ -311,20 +311,41 @@ pub fn run(photo: &Path, out: &Path, texture_size: u32, geometry: Option<&Geomet
     )
 }
 
-/// The bundles of `bundles`, loaded and verified (all or none), before any photo work.
-pub fn load_bundles(
-    bundles: &GuidanceBundles,
-) -> Result<Option<(DiffusionBundle, Option<(ParserBundle, VqaBundle)>)>, String> {
+/// A diffusion bundle, and a parser and a VQA bundle to describe the guest with.
+pub type LoadedBundles = (DiffusionBundle, Option<(ParserBundle, VqaBundle)>);
+
+/// The bundles of `bundles`, loaded and verified (all or none), before any photo work; errors name the option.
+pub fn load_bundles(bundles: &GuidanceBundles) -> Result<Option<LoadedBundles>, String> {
+    load_bundles_named(bundles, ["--diffusion", "--parser", "--vqa"])
+}
+
+/// [`load_bundles`] with the names the errors give each bundle (options, config keys).
+pub fn load_bundles_named(bundles: &GuidanceBundles, names: [&str; 3]) -> Result<Option<LoadedBundles>, String> {
     let Some(dir) = &bundles.diffusion else { return Ok(None) };
-    let diffusion = DiffusionBundle::load(dir).map_err(|e| format!("--diffusion: {e}"))?;
+    let diffusion = DiffusionBundle::load(dir).map_err(|e| format!("{}: {e}", names[0]))?;
     let describe = match (&bundles.parser, &bundles.vqa) {
         (Some(p), Some(v)) => Some((
-            ParserBundle::load(p).map_err(|e| format!("--parser: {e}"))?,
-            VqaBundle::load(v).map_err(|e| format!("--vqa: {e}"))?,
+            ParserBundle::load(p).map_err(|e| format!("{}: {e}", names[1]))?,
+            VqaBundle::load(v).map_err(|e| format!("{}: {e}", names[2]))?,
         )),
         _ => None,
     };
     Ok(Some((diffusion, describe)))
+}
+
+/// TeCH's prompt for the person in `photo` (section 3.1): the parser's garments and the VQA's answers, or
+/// "a sks person" without them.
+pub fn prompt_for(describe: Option<&(ParserBundle, VqaBundle)>, photo: &image::RgbImage) -> Result<String, String> {
+    match describe {
+        Some((parser, vqa)) => {
+            let rgb: Vec<f32> = photo.as_raw().iter().map(|&b| b as f32 / 255.0).collect();
+            let (w, h) = (photo.width() as usize, photo.height() as usize);
+            Ok(describe_image(parser, vqa, &rgb, w, h, None, SUBJECT_TOKEN)
+                .map_err(|e| format!("describing the person: {e}"))?
+                .prompt)
+        }
+        None => Ok(format!("a {SUBJECT_TOKEN} person")),
+    }
 }
 
 pub fn run_with(photo: &Path, out: &Path, options: &ReconstructOptions) -> Result<String, String> {
@@ -420,16 +441,8 @@ pub fn avatar_from_photo(
     let mut sds = match bundles {
         None => None,
         Some((diffusion, describe)) => {
-            let prompt = match &describe {
-                Some((parser, vqa)) => {
-                    let rgb: Vec<f32> = input_image.as_raw().iter().map(|&b| b as f32 / 255.0).collect();
-                    let (w, h) = (input_image.width() as usize, input_image.height() as usize);
-                    describe_image(parser, vqa, &rgb, w, h, None, SUBJECT_TOKEN)
-                        .map_err(|e| format!("{}: describing the person: {e}", photo.display()))?
-                        .prompt
-                }
-                None => format!("a {SUBJECT_TOKEN} person"),
-            };
+            let prompt =
+                prompt_for(describe.as_ref(), &input_image).map_err(|e| format!("{}: {e}", photo.display()))?;
             Some(Sds::new(diffusion, SdsConfig::paper(prompt)))
         }
     };

@@ -98,3 +98,78 @@ fn a_visit_with_format_both_exports_a_valid_glb_and_vrm_and_journals_both() {
     assert_ne!(listed[0].1, listed[1].1, "two different files");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An operator's guidance bundles in the kiosk's config (`[reconstruction] diffusion`, `parser`, `vqa`; the
+/// project's fixture bundles here, with the `ci` geometry stage so the texture stage's SDS runs): the guest's
+/// prompt is written from their photo and the stages take SDS steps, as the status says. A bundle that does not
+/// match its manifest stops the daemon's start, naming the key and the file.
+#[test]
+fn a_visit_with_guidance_bundles_takes_sds_steps_and_a_broken_bundle_stops_the_start() {
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/fixtures");
+    let dir = std::env::temp_dir().join(format!("lifelike-kiosk-guided-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config_with = |diffusion: &std::path::Path| {
+        let config = format!(
+            "[reconstruction]\ngeometry = \"ci\"\ndiffusion = \"{}\"\nparser = \"{}\"\nvqa = \"{}\"\n",
+            diffusion.display(),
+            fixtures.join("parser").display(),
+            fixtures.join("vqa").display()
+        );
+        let path = dir.join("kiosk.toml");
+        std::fs::write(&path, config).unwrap();
+        path
+    };
+    let kiosk = |config: &std::path::Path| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_lifelike"))
+            .args(["kiosk", "--camera", "sim", "--auto-guests", "1", "--profile", "small", "--config"])
+            .arg(config)
+            .arg("--dir")
+            .arg(&dir)
+            .output()
+            .unwrap()
+    };
+    let out = kiosk(&config_with(&fixtures.join("diffusion")));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    let guest = &summary["guests"][0];
+    assert_eq!(guest["outcome"], "exported", "{guest}");
+    let avatar = guest["avatar"].as_str().unwrap();
+    println!("guided visit: {avatar}");
+    assert!(avatar.starts_with("clothed"), "{avatar}");
+    // "...; SDS with "<prompt>": N steps, M ms each"
+    let (_, sds) = avatar.split_once("SDS with \"").unwrap_or_else(|| panic!("no SDS in {avatar}"));
+    let (prompt, rest) = sds.split_once("\": ").unwrap();
+    assert!(prompt.contains("sks"), "TeCH's subject token in the prompt: {prompt}");
+    let steps: u64 = rest.split_whitespace().next().unwrap().parse().unwrap();
+    assert!(steps > 0, "{avatar}");
+    assert!(!rest.contains("failed"), "{avatar}");
+
+    // The same bundle with one byte of its UNet changed: refused before any guest.
+    let broken = dir.join("broken-diffusion");
+    copy_dir(&fixtures.join("diffusion"), &broken);
+    let unet = std::fs::read_dir(broken.join("unet")).unwrap().next().unwrap().unwrap().path();
+    let mut bytes = std::fs::read(&unet).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(&unet, bytes).unwrap();
+    let _ = std::fs::remove_file(dir.join("summary.json"));
+    let out = kiosk(&config_with(&broken));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a broken bundle must stop the start");
+    assert!(stderr.contains("reconstruction.diffusion") && stderr.contains("unet"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &to.join(e.file_name()));
+        } else {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}

@@ -50,6 +50,13 @@ texture_size = 0
 # body with the photo painted on). Unless a file sets it, profile "small" runs "off": the stage takes about 30 s per
 # guest in a release build (minutes in a debug one), too long for the tests and the 200-guest soak.
 geometry = "booth"
+# TeCH's text guidance (README, "Text guidance"): model bundle folders an operator brought. A diffusion bundle turns
+# on score distillation (L_SDS) in the stages whose profile weights it; a parser and a VQA bundle together write
+# the guest's prompt (without them it is "a sks person"). Each is verified against its manifest when the daemon
+# starts, and a bundle that does not match stops the start with the reason. Empty: none.
+diffusion = ""
+parser = ""
+vqa = ""
 
 [controller]
 # The button-and-light controller: "none", "hid" (USB HID by vendor and product id; a missing one is only a
@@ -207,6 +214,8 @@ pub struct Config {
     pub texture_size: u32,
     /// The geometry stage as the file set it; None: the profile's (see [`Config::geometry`]).
     pub geometry_setting: Option<Geometry>,
+    /// TeCH's guidance bundles (`[reconstruction] diffusion`, `parser`, `vqa`).
+    pub guidance: crate::reconstruct::GuidanceBundles,
     pub controller: ControllerKind,
     pub controller_poll: Duration,
     pub timeouts: Timeouts,
@@ -539,6 +548,20 @@ impl Config {
             let (field, message) = e.split_once(": ").unwrap_or(("", &e));
             return Err(r.err("export", &format!("vrm_{field}"), message));
         }
+        let guidance = crate::reconstruct::GuidanceBundles {
+            diffusion: r.path("reconstruction", "diffusion", true)?,
+            parser: r.path("reconstruction", "parser", true)?,
+            vqa: r.path("reconstruction", "vqa", true)?,
+        };
+        if guidance.parser.is_some() != guidance.vqa.is_some() {
+            let key = if guidance.parser.is_some() { "vqa" } else { "parser" };
+            let why = "the parser and the VQA model describe the guest together: give both or neither";
+            return Err(r.err("reconstruction", key, why));
+        }
+        if guidance.parser.is_some() && guidance.diffusion.is_none() {
+            let why = "the parser and the VQA model write the prompt for a diffusion bundle: give one";
+            return Err(r.err("reconstruction", "diffusion", why));
+        }
         Ok(Config {
             camera,
             real_camera,
@@ -548,6 +571,7 @@ impl Config {
             profile,
             texture_size: texture_size.unwrap_or(default_texture),
             geometry_setting,
+            guidance,
             controller,
             controller_poll,
             timeouts,
@@ -639,6 +663,18 @@ mod tests {
         assert!(Config::default().power_off_command.is_empty());
         let c = Config::parse("[api]\npower_off_command = \"systemctl  poweroff\"\n", Path::new("k.toml")).unwrap();
         assert_eq!(c.power_off_command, ["systemctl", "poweroff"]);
+    }
+
+    #[test]
+    fn guidance_bundles_are_paths_beside_the_config_and_the_parser_comes_with_the_vqa_and_a_diffusion_bundle() {
+        assert_eq!(Config::default().guidance, crate::reconstruct::GuidanceBundles::default());
+        let c = Config::parse("[reconstruction]\ndiffusion = \"sd\"\n", Path::new("/etc/lifelike/k.toml")).unwrap();
+        assert_eq!(c.guidance.diffusion.as_deref(), Some(Path::new("/etc/lifelike/sd")));
+        let e =
+            Config::parse("[reconstruction]\ndiffusion = \"sd\"\n\nparser = \"p\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.contains("`reconstruction.vqa`") && e.contains("both or neither"), "{e}");
+        let e = Config::parse("[reconstruction]\nparser = \"p\"\nvqa = \"v\"\n", Path::new("k.toml")).unwrap_err();
+        assert!(e.contains("`reconstruction.diffusion`"), "{e}");
     }
 
     #[test]

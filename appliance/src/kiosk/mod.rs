@@ -134,6 +134,7 @@ pub enum WorkerResult {
         kind: AvatarKind,
         stage_ms: Vec<(String, f64)>,
         backend: Option<String>,
+        guidance: Option<String>,
     },
     /// Every file of the export on the stick, read back and flushed: (path, sha256, bytes).
     StickFiles(Vec<(String, String, u64)>),
@@ -212,6 +213,8 @@ pub struct Kiosk {
     errors: VecDeque<LoggedError>,
     /// The operator asked the daemon to stop (true: and power off).
     stopping: Option<bool>,
+    /// The last avatar's text guidance (prompt, SDS steps), with a diffusion bundle.
+    last_guidance: Option<String>,
 }
 
 fn log(message: &str) {
@@ -277,6 +280,7 @@ impl Kiosk {
             backend: None,
             errors: VecDeque::new(),
             stopping: None,
+            last_guidance: None,
         };
         kiosk.recover()?;
         let state = kiosk.state.clone();
@@ -576,7 +580,10 @@ impl Kiosk {
             walk_aways: self.journal.counter("walk_aways")?,
             clothed_avatars: self.journal.counter("clothed_avatars")?,
             body_prior_avatars: self.journal.counter("body_prior_avatars")?,
-            avatar: self.last_avatar.as_ref().map(|k| k.to_string()),
+            avatar: self.last_avatar.as_ref().map(|k| match &self.last_guidance {
+                Some(g) => format!("{k}; {g}"),
+                None => k.to_string(),
+            }),
             spool_files,
             spool_bytes,
             stick,
@@ -777,7 +784,7 @@ impl Kiosk {
                     self.journal.record_file(&row)?;
                 }
             }
-            WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms, backend } => {
+            WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms, backend, guidance } => {
                 self.faults.step();
                 let vrm = vrm.as_ref().map(|(sha, bytes)| (sha.as_str(), *bytes));
                 self.journal.set_glb(session, &sha256, bytes, vrm, &kind)?;
@@ -791,6 +798,10 @@ impl Kiosk {
                 if backend.is_some() {
                     self.backend = backend;
                 }
+                if let Some(g) = &guidance {
+                    log(&format!("visit {session}: {g}"));
+                }
+                self.last_guidance = guidance;
                 self.last_avatar = Some(kind);
                 for (stage, ms) in stage_ms {
                     self.journal.stage_time(session, &stage, ms)?;
@@ -1122,14 +1133,15 @@ fn worker(
                         write_atomically(&path, bytes).map_err(|e| format!("spool {}: {e}", path.display()))?;
                         rows.push(file_row(session, &path, bytes));
                     }
-                    Ok((rows, avatar.kind, avatar.backend))
+                    Ok((rows, avatar.kind, avatar.backend, avatar.guidance))
                 });
                 match written {
-                    Ok((rows, kind, backend)) => {
+                    Ok((rows, kind, backend, guidance)) => {
                         send(session, WorkerResult::Files(rows.clone()));
                         let (sha256, bytes) = (rows[0].sha256.clone(), rows[0].bytes);
                         let vrm = rows.get(1).map(|r| (r.sha256.clone(), r.bytes));
-                        send(session, WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms, backend });
+                        let glb = WorkerResult::Glb { sha256, bytes, vrm, kind, stage_ms, backend, guidance };
+                        send(session, glb);
                         event(session, Event::Reconstructed { glb_bytes: bytes });
                     }
                     Err(e) => event(session, Event::ReconstructionFailed(e)),

@@ -17,9 +17,11 @@ use lifelike_core::export::glb::Rights;
 use lifelike_core::export::vrm::VrmLicence;
 use lifelike_core::frame::{Frame, FrameSource};
 use lifelike_core::geometry::GeometryProfile;
+use lifelike_core::guidance::bundle::{ParserBundle, VqaBundle};
+use lifelike_core::guidance::sds::{Sds, SdsConfig};
 use lifelike_core::person::PersonModels;
 use lifelike_core::person::pose::landmark_index;
-use lifelike_core::pipeline::{AvatarKind, StageOptions, reconstruct};
+use lifelike_core::pipeline::{AvatarKind, StageOptions, reconstruct, reconstruct_guided};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth};
 use std::rc::Rc;
 use std::sync::Arc;
@@ -51,6 +53,8 @@ pub struct AvatarFile {
     /// `export.format = "both"`: the VRM of the same avatar.
     pub vrm: Option<Vec<u8>>,
     pub kind: AvatarKind,
+    /// With a diffusion bundle: the prompt and how many SDS steps the stages took, for the operator.
+    pub guidance: Option<String>,
     /// Where the geometry stage ran ("wgpu (adapter)" or "cpu"), when it ran: the operator's GPU health.
     pub backend: Option<String>,
 }
@@ -227,6 +231,10 @@ pub struct BoothPipeline {
     pub licence: VrmLicence,
     /// The animations each file carries, in order (`export.clips`).
     pub clips: Vec<String>,
+    /// TeCH's score distillation from the operator's diffusion bundle, and the parser and VQA that write each
+    /// guest's prompt (`[reconstruction] diffusion`, `parser`, `vqa`); None: no guidance.
+    pub sds: Option<Sds>,
+    pub describe: Option<(ParserBundle, VqaBundle)>,
 }
 
 /// The avatar with only the clips `names` lists, in that order.
@@ -244,6 +252,12 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
         CameraSource::Sim => Box::new(SimBooth::new(body.clone(), config)),
         CameraSource::V4l2 | CameraSource::DepthAi => Box::new(CameraBooth::from_config(config)?),
     };
+    // The bundles are verified before the first guest: one that does not match its manifest stops the start.
+    let names = ["reconstruction.diffusion", "reconstruction.parser", "reconstruction.vqa"];
+    let (sds, describe) = match crate::reconstruct::load_bundles_named(&config.guidance, names)? {
+        Some((diffusion, describe)) => (Some(Sds::new(diffusion, SdsConfig::paper(String::new()))), describe),
+        None => (None, None),
+    };
     let pipeline = BoothPipeline {
         body,
         models,
@@ -253,6 +267,8 @@ pub fn from_config(config: &Config) -> Result<super::Parts, String> {
         format: config.export_format,
         licence: config.vrm_licence.clone(),
         clips: config.clips.clone(),
+        sds,
+        describe,
     };
     Ok((booth, Box::new(pipeline)))
 }
@@ -303,6 +319,7 @@ impl Pipeline for BoothPipeline {
 
     fn reconstruct(&mut self, capture: &Capture, progress: StageProgress) -> Result<AvatarFile, String> {
         let photo = &capture.photo;
+        let mut guidance = None;
         let input = BodyPriorInput {
             photo: &photo.rgb,
             clean_plate: Some(&capture.plate.rgb),
@@ -321,8 +338,21 @@ impl Pipeline for BoothPipeline {
             };
             told(stage, overall_progress(&shares, stage, within));
         }));
-        let result =
-            reconstruct(&self.models, &self.body, &input, &options).map_err(|e| format!("reconstruction: {e}"))?;
+        let result = match self.sds.as_mut() {
+            Some(sds) => {
+                sds.config.prompt = crate::reconstruct::prompt_for(self.describe.as_ref(), &photo.rgb)?;
+                let before = sds.step_times.len();
+                let r = reconstruct_guided(&self.models, &self.body, &input, &options, sds);
+                let steps = &sds.step_times[before..];
+                let ms = steps.iter().map(|d| d.as_secs_f64()).sum::<f64>() * 1e3 / steps.len().max(1) as f64;
+                let failed = sds.last_error.take().map(|e| format!(", a step failed: {e}")).unwrap_or_default();
+                guidance =
+                    Some(format!("SDS with \"{}\": {} steps, {ms:.1} ms each{failed}", sds.config.prompt, steps.len()));
+                r
+            }
+            None => reconstruct(&self.models, &self.body, &input, &options),
+        }
+        .map_err(|e| format!("reconstruction: {e}"))?;
         progress(ProcessingStage::Encode, overall_progress(&shares, ProcessingStage::Encode, 0.0));
         let (avatar, name) = (&with_clips(&result.avatar, &self.clips), "lifelike-avatar");
         let encoded = match self.format {
@@ -334,7 +364,7 @@ impl Pipeline for BoothPipeline {
         };
         let (glb, vrm) = encoded.map_err(|e| format!("avatar export: {e}"))?;
         let backend = result.clothed.as_ref().map(|c| c.report.backend.clone());
-        Ok(AvatarFile { glb, vrm, kind: result.kind, backend })
+        Ok(AvatarFile { glb, vrm, kind: result.kind, guidance, backend })
     }
 }
 

@@ -98,7 +98,13 @@ impl Pipeline for FakePipeline {
         };
         let glb = bytes(GLB_BYTES);
         let vrm = self.vrm.then(|| bytes(GLB_BYTES + (1 << 20)));
-        Ok(AvatarFile { glb, vrm, kind: AvatarKind::BodyPrior { reason: "stand-in pipeline".into() }, backend: None })
+        Ok(AvatarFile {
+            glb,
+            vrm,
+            kind: AvatarKind::BodyPrior { reason: "stand-in pipeline".into() },
+            guidance: None,
+            backend: None,
+        })
     }
 }
 
