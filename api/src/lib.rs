@@ -59,6 +59,24 @@ pub enum State {
 }
 
 impl State {
+    /// Whether the state waits for the guest: its timeout is a walk-away, which [`Command::KeepAlive`] restarts.
+    pub fn waits_for_guest(&self) -> bool {
+        matches!(
+            self,
+            State::Consent
+                | State::LivePreview { .. }
+                | State::Preview { .. }
+                | State::Done { .. }
+                | State::Error {
+                    cause: ErrorCause::ReconstructionFailed
+                        | ErrorCause::NoStick
+                        | ErrorCause::StickFull
+                        | ErrorCause::StickPulled,
+                    ..
+                }
+        )
+    }
+
     /// The state's name without its data (journal rows, logs).
     pub fn name(&self) -> &'static str {
         match self {

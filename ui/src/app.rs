@@ -295,22 +295,7 @@ impl BoothUi {
     /// A guest touching a screen that waits for them: the daemon's walk-away clock starts again (at most every
     /// few seconds), so turning the avatar for a long time never loses it.
     fn keep_alive(&mut self, now: f64) {
-        let waiting = matches!(
-            self.state,
-            Some(
-                State::Consent
-                    | State::LivePreview { .. }
-                    | State::Preview { .. }
-                    | State::Done { .. }
-                    | State::Error {
-                        cause: ErrorCause::NoStick
-                            | ErrorCause::StickFull
-                            | ErrorCause::StickPulled
-                            | ErrorCause::ReconstructionFailed,
-                        ..
-                    }
-            )
-        );
+        let waiting = self.state.as_ref().is_some_and(State::waits_for_guest);
         if !waiting || self.keep_alive_at.is_some_and(|t| now - t < KEEP_ALIVE_EVERY_S) {
             return;
         }

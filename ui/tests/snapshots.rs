@@ -215,6 +215,11 @@ fn harness(size: (f32, f32), b: BoothUi) -> Harness<'static, BoothUi> {
         .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), b)
 }
 
+/// A harness without a renderer, for the tests that click and read state.
+fn clicking(size: (f32, f32), b: BoothUi) -> Harness<'static, BoothUi> {
+    Harness::builder().with_size(egui::vec2(size.0, size.1)).build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), b)
+}
+
 /// Every button on the screen is at least 15 mm wide and high at the panel's DPI.
 fn check_targets(h: &Harness<'_, BoothUi>, name: &str) {
     let min_points = MIN_TARGET_MM * PANEL_DPI / 25.4 - 0.5;
@@ -287,9 +292,7 @@ fn every_screen_landscape() {
 fn buttons_send_their_commands() {
     let press = |state: State, label: &str| -> Vec<Command> {
         let s = screen("x", Some(state));
-        let mut h = Harness::builder()
-            .with_size(egui::vec2(PORTRAIT.0, PORTRAIT.1))
-            .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), booth(&s));
+        let mut h = clicking(PORTRAIT, booth(&s));
         h.run_steps(1);
         h.get_by_label(label).click();
         h.run_steps(2);
@@ -315,9 +318,7 @@ fn buttons_send_their_commands() {
 
     // Delete, then confirm: one Delete.
     let s = screen("x", Some(preview));
-    let mut h = Harness::builder()
-        .with_size(egui::vec2(LANDSCAPE.0, LANDSCAPE.1))
-        .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), booth(&s));
+    let mut h = clicking(LANDSCAPE, booth(&s));
     h.run_steps(1);
     h.get_by_label("Delete").click();
     h.run_steps(2);
@@ -329,9 +330,7 @@ fn buttons_send_their_commands() {
 
     // The language button switches every text.
     let s = screen("x", Some(State::Consent));
-    let mut h = Harness::builder()
-        .with_size(egui::vec2(PORTRAIT.0, PORTRAIT.1))
-        .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), booth(&s));
+    let mut h = clicking(PORTRAIT, booth(&s));
     h.run_steps(1);
     h.get_by_label("Deutsch").click();
     h.run_steps(2);
@@ -349,9 +348,7 @@ fn idle_timeout_goes_back_to_attract() {
     b.cfg.idle_timeout = std::time::Duration::from_secs(4);
     b.cfg.idle_warning = std::time::Duration::from_secs(2);
     // kittest's clock advances 0.25 s per step.
-    let mut h = Harness::builder()
-        .with_size(egui::vec2(PORTRAIT.0, PORTRAIT.1))
-        .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), b);
+    let mut h = clicking(PORTRAIT, b);
     h.run_steps(10);
     assert!(h.query_by_label("I'm still here").is_some(), "the warning shows after 2.5 s");
     assert!(h.state().sent.is_empty());
@@ -371,9 +368,7 @@ fn touches_keep_the_visit_alive_at_the_daemon() {
         let s = screen("x", Some(state));
         let mut b = booth(&s);
         b.frozen_time = None;
-        let mut h = Harness::builder()
-            .with_size(egui::vec2(PORTRAIT.0, PORTRAIT.1))
-            .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), b);
+        let mut h = clicking(PORTRAIT, b);
         h.run_steps(1);
         // kittest's clock: 0.25 s a step. A tap every 0.5 s for 12 s.
         for _ in 0..24 {
@@ -403,9 +398,7 @@ fn operator_page_needs_the_long_press_and_the_pin() {
     let s = screen("x", Some(State::Attract));
     let mut b = booth(&s);
     b.frozen_time = None;
-    let mut h = Harness::builder()
-        .with_size(egui::vec2(PORTRAIT.0, PORTRAIT.1))
-        .build_ui_state(|ui, b: &mut BoothUi| b.ui(ui), b);
+    let mut h = clicking(PORTRAIT, b);
     h.run_steps(1);
     let corner = egui::pos2(20.0, 20.0);
     h.event(egui::Event::PointerMoved(corner));

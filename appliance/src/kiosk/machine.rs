@@ -221,20 +221,7 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
 
 /// Whether the state waits for the guest (a walk-away timeout that a keep-alive restarts).
 pub fn waits_for_guest(state: &State) -> bool {
-    matches!(
-        state,
-        State::Consent
-            | State::LivePreview { .. }
-            | State::Preview { .. }
-            | State::Done { .. }
-            | State::Error {
-                cause: ErrorCause::ReconstructionFailed
-                    | ErrorCause::NoStick
-                    | ErrorCause::StickFull
-                    | ErrorCause::StickPulled,
-                ..
-            }
-    )
+    state.waits_for_guest()
 }
 
 /// Whether a state belongs to an open visit (the guest's data is in the spool).
