@@ -260,8 +260,8 @@ fn each_primitive_keeps_its_own_material() {
 
 /// KHR_mesh_quantization (gltfpack's default output): 16-bit normalized positions placed by their node's scale
 /// and translation, 16-bit texture coordinates scaled back by KHR_texture_transform; read as the float file is.
-/// A WebP-only texture (EXT_texture_webp) reads as its PNG. An extension the loader cannot read (meshopt
-/// compression) is an error naming the file and the extension.
+/// A WebP-only texture (EXT_texture_webp) reads as its PNG, and meshopt-compressed views (EXT_meshopt_compression)
+/// as the uncompressed file; damaged compressed data is an error naming the file and the view.
 #[test]
 fn a_quantized_subject_reads_as_its_float_original() {
     let quantize = |v: f32| (v.clamp(0.0, 1.0) * 65535.0).round() as u16;
@@ -346,12 +346,64 @@ fn a_quantized_subject_reads_as_its_float_original() {
     assert_eq!(webp_albedo.pixels, albedo.pixels, "the WebP texture decodes to the PNG's colours");
     assert!(albedo.pixels[0] != albedo.pixels[3], "a texture of four colours");
 
-    // Meshopt compression is not decoded: a clear error, not a crash or a blank subject.
-    let mut json = json;
-    json["extensionsRequired"] = json!(["EXT_meshopt_compression"]);
-    json["extensionsUsed"] = json!(["EXT_meshopt_compression"]);
-    let path = write("meshopt.glb", &json, &bin);
+    // EXT_meshopt_compression as gltfpack writes it: the three mesh views compressed by meshoptimizer's codecs
+    // (attributes, triangles; index codec version 1) into the GLB's chunk, their uncompressed place in a fallback
+    // buffer without data. Reads as the uncompressed file does.
+    use meshopt_rs::index::IndexEncodingVersion;
+    use meshopt_rs::vertex::VertexEncodingVersion;
+    let positions: Vec<[u8; 8]> = bin[..uv_offset].chunks_exact(8).map(|c| c.try_into().unwrap()).collect();
+    let uvs: Vec<[u8; 4]> = bin[uv_offset..index_offset].chunks_exact(4).map(|c| c.try_into().unwrap()).collect();
+    let mut packed = Vec::new();
+    let mut views = Vec::new();
+    let add = |packed: &mut Vec<u8>, bytes: &[u8]| {
+        let at = packed.len();
+        packed.extend(bytes);
+        while packed.len() % 4 != 0 {
+            packed.push(0);
+        }
+        (at, bytes.len())
+    };
+    let mut scratch = vec![0u8; 4096];
+    let n =
+        meshopt_rs::vertex::buffer::encode_vertex_buffer(&mut scratch, &positions, VertexEncodingVersion::V0).unwrap();
+    views.push(add(&mut packed, &scratch[..n]));
+    let n = meshopt_rs::vertex::buffer::encode_vertex_buffer(&mut scratch, &uvs, VertexEncodingVersion::V0).unwrap();
+    views.push(add(&mut packed, &scratch[..n]));
+    let n = meshopt_rs::index::buffer::encode_index_buffer(&mut scratch, &[0, 1, 2, 0, 2, 3], IndexEncodingVersion::V1)
+        .unwrap();
+    views.push(add(&mut packed, &scratch[..n]));
+    let png_at = packed.len();
+    packed.extend(&png);
+    let mut meshopt = json.clone();
+    meshopt["extensionsUsed"] = json!(["KHR_mesh_quantization", "KHR_texture_transform", "EXT_meshopt_compression"]);
+    meshopt["extensionsRequired"] =
+        json!(["KHR_mesh_quantization", "KHR_texture_transform", "EXT_meshopt_compression"]);
+    meshopt["buffers"] = json!([{"byteLength": packed.len()},
+        {"byteLength": 64, "extensions": {"EXT_meshopt_compression": {"fallback": true}}}]);
+    let ext = |k: usize, stride: usize, count: usize, mode: &str| {
+        json!({"buffer": 0, "byteOffset": views[k].0, "byteLength": views[k].1, "byteStride": stride,
+            "count": count, "mode": mode})
+    };
+    meshopt["bufferViews"] = json!([
+        {"buffer": 1, "byteOffset": 0, "byteLength": 32, "byteStride": 8,
+         "extensions": {"EXT_meshopt_compression": ext(0, 8, 4, "ATTRIBUTES")}},
+        {"buffer": 1, "byteOffset": 32, "byteLength": 16,
+         "extensions": {"EXT_meshopt_compression": ext(1, 4, 4, "ATTRIBUTES")}},
+        {"buffer": 1, "byteOffset": 48, "byteLength": 12,
+         "extensions": {"EXT_meshopt_compression": ext(2, 2, 6, "TRIANGLES")}},
+        {"buffer": 0, "byteOffset": png_at, "byteLength": png.len()}
+    ]);
+    let (decoded, meshopt_albedo) = load_mesh_file(&write("meshopt.glb", &meshopt, &packed)).unwrap();
+    assert_eq!(decoded.positions, quantized.positions);
+    assert_eq!(decoded.uvs, quantized.uvs);
+    assert_eq!(decoded.triangles, quantized.triangles);
+    assert_eq!(meshopt_albedo.pixels, albedo.pixels);
+
+    // A compressed view whose bytes are damaged: an error naming the file, the view and the extension.
+    let mut damaged = packed.clone();
+    damaged[views[0].0] ^= 0xff;
+    let path = write("meshopt-damaged.glb", &meshopt, &damaged);
     let err = load_err(&path);
     assert!(err.starts_with(&format!("{}: not a readable glTF file", path.display())), "{err}");
-    assert!(err.contains("EXT_meshopt_compression"), "{err}");
+    assert!(err.contains("bufferView 0 (EXT_meshopt_compression)"), "{err}");
 }

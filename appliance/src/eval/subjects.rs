@@ -326,8 +326,9 @@ pub fn load_subject_file(path: &Path) -> Result<FileSubject, String> {
 
 /// Extensions a subject file may require beyond what the glTF reader knows: KHR_mesh_quantization only widens the
 /// component types of vertex attributes, which [`accessor_f32`] reads; EXT_texture_webp names a WebP image as a
-/// texture's source, which [`decode_images`] decodes.
-const READ_HERE: [&str; 2] = ["KHR_mesh_quantization", "EXT_texture_webp"];
+/// texture's source, which [`decode_images`] decodes; EXT_meshopt_compression compresses buffer views, which
+/// [`decode_meshopt_views`] decodes into their place.
+const READ_HERE: [&str; 3] = ["KHR_mesh_quantization", "EXT_texture_webp", "EXT_meshopt_compression"];
 
 /// The document, buffers and images of a glTF or GLB file; a file that requires KHR_mesh_quantization or
 /// EXT_texture_webp is read too (the requirement taken off, and a WebP-only texture given its WebP image as its
@@ -366,9 +367,150 @@ fn import(path: &Path) -> Result<(gltf::Document, Vec<gltf::buffer::Data>, Vec<g
         }
     };
     let base = path.parent();
-    let buffers = gltf::import_buffers(&gltf.document, base, gltf.blob).map_err(|e| unreadable(&e))?;
+    let json = split_glb(&bytes).map(|(json, _)| json).unwrap_or(&bytes);
+    let root: serde_json::Value = serde_json::from_slice(json).unwrap_or_default();
+    let meshopt = root["extensionsUsed"].as_array().is_some_and(|u| u.iter().any(|e| e == "EXT_meshopt_compression"));
+    let buffers = if meshopt {
+        let mut buffers = meshopt_buffers(&root, base, gltf.blob).map_err(|e| unreadable(&e))?;
+        decode_meshopt_views(&root, &mut buffers).map_err(|e| unreadable(&e))?;
+        buffers
+    } else {
+        gltf::import_buffers(&gltf.document, base, gltf.blob).map_err(|e| unreadable(&e))?
+    };
     let images = decode_images(&gltf.document, base, &buffers).map_err(|e| unreadable(&e))?;
     Ok((gltf.document, buffers, images))
+}
+
+/// The buffers of a file that uses EXT_meshopt_compression: a fallback buffer (the extension's `fallback: true`,
+/// no data in the file) is zeros of its length, which [`decode_meshopt_views`] fills.
+fn meshopt_buffers(
+    root: &serde_json::Value,
+    base: Option<&Path>,
+    mut blob: Option<Vec<u8>>,
+) -> Result<Vec<gltf::buffer::Data>, String> {
+    let mut out = Vec::new();
+    for (k, b) in root["buffers"].as_array().into_iter().flatten().enumerate() {
+        let length = b["byteLength"].as_u64().ok_or(format!("buffer {k}: no byteLength"))? as usize;
+        let data = if b.pointer("/extensions/EXT_meshopt_compression/fallback") == Some(&serde_json::Value::Bool(true))
+        {
+            vec![0; length]
+        } else if let Some(uri) = b["uri"].as_str() {
+            match uri.strip_prefix("data:") {
+                Some(data) => {
+                    let (_, payload) =
+                        data.split_once(";base64,").ok_or(format!("buffer {k}: not a base64 data URI"))?;
+                    lifelike_api::base64_decode(payload).map_err(|e| format!("buffer {k}: {e}"))?
+                }
+                None => {
+                    let path = base.unwrap_or(Path::new(".")).join(uri);
+                    std::fs::read(&path).map_err(|e| format!("buffer {k}: {}: {e}", path.display()))?
+                }
+            }
+        } else {
+            blob.take().ok_or(format!("buffer {k}: no data (no uri and no GLB binary chunk)"))?
+        };
+        if data.len() < length {
+            return Err(format!("buffer {k}: {} bytes, byteLength says {length}", data.len()));
+        }
+        out.push(gltf::buffer::Data(data));
+    }
+    Ok(out)
+}
+
+/// Decodes every EXT_meshopt_compression buffer view into the bytes its (fallback) buffer view names: the
+/// attribute codec (mode ATTRIBUTES, then its filter), the triangle codec (TRIANGLES) or the index sequence
+/// codec (INDICES). The quaternion filter is used only by animation tracks, which the eval never reads: such a
+/// view is left as zeros.
+fn decode_meshopt_views(root: &serde_json::Value, buffers: &mut [gltf::buffer::Data]) -> Result<(), String> {
+    use meshopt_rs::vertex::filter::{decode_filter_exp, decode_filter_oct_8, decode_filter_oct_16};
+    for (k, view) in root["bufferViews"].as_array().into_iter().flatten().enumerate() {
+        let Some(ext) = view.pointer("/extensions/EXT_meshopt_compression") else { continue };
+        let which = format!("bufferView {k} (EXT_meshopt_compression)");
+        let number = |key: &str| ext[key].as_u64().map(|v| v as usize).ok_or(format!("{which}: no {key}"));
+        let (source, count, stride) = (number("buffer")?, number("count")?, number("byteStride")?);
+        let offset = ext["byteOffset"].as_u64().unwrap_or(0) as usize;
+        let length = number("byteLength")?;
+        let compressed = buffers
+            .get(source)
+            .and_then(|b| b.0.get(offset..offset + length))
+            .ok_or(format!("{which}: its compressed bytes are out of range"))?
+            .to_vec();
+        let filter = ext["filter"].as_str().unwrap_or("NONE");
+        let mode = ext["mode"].as_str().unwrap_or("");
+        let fail = |e: &dyn std::fmt::Debug| format!("{which}: {mode} data does not decode: {e:?}");
+        let decoded: Vec<u8> = match mode {
+            "ATTRIBUTES" => {
+                let mut bytes = decode_attributes(&compressed, count, stride).map_err(|e| format!("{which}: {e}"))?;
+                match (filter, stride) {
+                    ("NONE", _) => {}
+                    ("OCTAHEDRAL", 4) => {
+                        let mut v: Vec<[u8; 4]> = bytes.chunks_exact(4).map(|c| c.try_into().unwrap()).collect();
+                        decode_filter_oct_8(&mut v);
+                        bytes = v.concat();
+                    }
+                    ("OCTAHEDRAL", 8) => {
+                        let mut v: Vec<[u16; 4]> = bytes
+                            .chunks_exact(8)
+                            .map(|c| std::array::from_fn(|i| u16::from_le_bytes([c[2 * i], c[2 * i + 1]])))
+                            .collect();
+                        decode_filter_oct_16(&mut v);
+                        bytes = v.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+                    }
+                    ("EXPONENTIAL", _) => {
+                        let mut v: Vec<u32> =
+                            bytes.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect();
+                        decode_filter_exp(&mut v);
+                        bytes = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+                    }
+                    ("QUATERNION", _) => bytes = vec![0; count * stride],
+                    (f, s) => return Err(format!("{which}: filter {f} with byteStride {s} is not in the extension")),
+                }
+                bytes
+            }
+            "TRIANGLES" | "INDICES" => {
+                let mut indices = vec![0u32; count];
+                if mode == "TRIANGLES" {
+                    meshopt_rs::index::buffer::decode_index_buffer(&mut indices, &compressed).map_err(|e| fail(&e))?;
+                } else {
+                    meshopt_rs::index::sequence::decode_index_sequence(&mut indices, &compressed)
+                        .map_err(|e| fail(&e))?;
+                }
+                match stride {
+                    2 => indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect(),
+                    4 => indices.iter().flat_map(|&i| i.to_le_bytes()).collect(),
+                    s => return Err(format!("{which}: indices of {s} bytes")),
+                }
+            }
+            other => return Err(format!("{which}: mode {other:?} is not in the extension")),
+        };
+        let target = view["buffer"].as_u64().ok_or(format!("bufferView {k}: no buffer"))? as usize;
+        let at = view["byteOffset"].as_u64().unwrap_or(0) as usize;
+        let place = buffers
+            .get_mut(target)
+            .and_then(|b| b.0.get_mut(at..at + decoded.len()))
+            .ok_or(format!("{which}: {} decoded bytes do not fit its buffer view", decoded.len()))?;
+        place.copy_from_slice(&decoded);
+    }
+    Ok(())
+}
+
+/// meshopt's attribute codec for a stride known only at run time (a multiple of 4 up to 256, as the codec allows).
+fn decode_attributes(compressed: &[u8], count: usize, stride: usize) -> Result<Vec<u8>, String> {
+    fn decode<const N: usize>(compressed: &[u8], count: usize) -> Result<Vec<u8>, String> {
+        let mut vertices = vec![[0u8; N]; count];
+        meshopt_rs::vertex::buffer::decode_vertex_buffer(&mut vertices, compressed)
+            .map_err(|e| format!("ATTRIBUTES data does not decode: {e:?}"))?;
+        Ok(vertices.concat())
+    }
+    macro_rules! strides {
+        ($($n:literal)*) => {
+            match stride {
+                $($n => decode::<$n>(compressed, count),)*
+                s => Err(format!("a byteStride of {s} (the codec takes multiples of 4 up to 64 here)")),
+            }
+        };
+    }
+    strides!(4 8 12 16 20 24 28 32 36 40 44 48 52 56 60 64)
 }
 
 /// Every image of the document, decoded to RGBA8: PNG, JPEG or WebP (EXT_texture_webp), from a buffer view, a
