@@ -407,3 +407,52 @@ fn a_quantized_subject_reads_as_its_float_original() {
     assert!(err.starts_with(&format!("{}: not a readable glTF file", path.display())), "{err}");
     assert!(err.contains("bufferView 0 (EXT_meshopt_compression)"), "{err}");
 }
+
+/// A real gltfpack file: the project's own avatar export (a checked texture on the default body) through
+/// meshoptimizer's gltfpack 0.24 (`-c`: meshopt compression and quantization; `-cc`: the higher compression
+/// level), read back as the original within the quantization (16-bit positions over 1.7 m: 0.03 mm; 1 mm allowed),
+/// with the same vertices, triangles and texture.
+#[test]
+fn a_gltfpack_compressed_avatar_reads_as_the_original() {
+    use glam::Vec3;
+    let tools = std::env::var_os("LIFELIKE_TOOLS_DIR")
+        .expect("LIFELIKE_TOOLS_DIR is not set: run the tests with the env `cargo xtask setup` prints");
+    let gltfpack = PathBuf::from(tools).join("gltfpack/node_modules/.bin/gltfpack");
+    let body = lifelike_core::body::BodyModel::load_default().unwrap();
+    let avatar = lifelike_core::avatar::Avatar::from_shape(&body, &Default::default(), |_| {
+        let mut t = lifelike_core::image::LinearImage::new(64, 64, Vec3::splat(0.1));
+        for y in 0..64 {
+            for x in 0..64 {
+                if (x / 8 + y / 8) % 2 == 0 {
+                    t.set(x, y, Vec3::new(0.8, 0.3, 0.1));
+                }
+            }
+        }
+        t
+    });
+    let original = scratch("gltfpack-in.glb");
+    std::fs::write(&original, avatar.to_glb("gltfpack").unwrap()).unwrap();
+    let (mesh, albedo) = load_mesh_file(&original).unwrap();
+    let bounds = |m: &lifelike_core::mesh::SkinnedMesh| {
+        m.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), p| (l.min(*p), h.max(*p)))
+    };
+    for level in ["-c", "-cc"] {
+        let packed = scratch(&format!("gltfpack{level}.glb"));
+        let out = std::process::Command::new(&gltfpack)
+            .arg("-i")
+            .arg(&original)
+            .arg("-o")
+            .arg(&packed)
+            .arg(level)
+            .output()
+            .unwrap_or_else(|e| panic!("{}: {e}", gltfpack.display()));
+        assert!(out.status.success(), "gltfpack {level}: {}", String::from_utf8_lossy(&out.stderr));
+        let json = String::from_utf8_lossy(&std::fs::read(&packed).unwrap()[..2000]).into_owned();
+        assert!(json.contains("EXT_meshopt_compression") && json.contains("KHR_mesh_quantization"), "{json}");
+        let (read, read_albedo) = load_mesh_file(&packed).unwrap_or_else(|e| panic!("gltfpack {level}: {e}"));
+        assert_eq!((read.positions.len(), read.triangles.len()), (mesh.positions.len(), mesh.triangles.len()));
+        let ((a0, a1), (b0, b1)) = (bounds(&mesh), bounds(&read));
+        assert!(a0.distance(b0) < 1e-3 && a1.distance(b1) < 1e-3, "{level}: bounds {a0} {a1} vs {b0} {b1}");
+        assert_eq!(read_albedo.pixels, albedo.pixels, "{level}: the texture");
+    }
+}

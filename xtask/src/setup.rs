@@ -37,6 +37,9 @@ const THREE_PACKAGES: &[(&str, &str)] = &[
 ];
 /// model-viewer in its own folder: it wants three ^0.183 beside it (its bundle carries its own copy).
 const MODEL_VIEWER_PACKAGES: &[(&str, &str)] = &[("@google/model-viewer", "4.4.0")];
+/// meshoptimizer's gltfpack (its WebAssembly build): the tool that writes the meshopt-compressed, quantized files the
+/// eval must read (`target/tools/gltfpack/node_modules/.bin/gltfpack`).
+const GLTFPACK_PACKAGES: &[(&str, &str)] = &[("gltfpack", "0.24.0")];
 
 /// Debian packages needed whatever is on PATH: the Vulkan software driver (the wgpu tests); libclang for the
 /// `v4l` crate's bindgen; systemd and udev for `systemd-analyze` and `udevadm verify` on the units and rules;
@@ -108,6 +111,7 @@ pub fn ensure_tools(root: &Path) -> Result<Tools> {
     let browser_dir = tools_dir.join("browser");
     ensure_npm(&browser_dir.join("three"), THREE_PACKAGES)?;
     ensure_npm(&browser_dir.join("model-viewer"), MODEL_VIEWER_PACKAGES)?;
+    ensure_npm(&tools_dir.join("gltfpack"), GLTFPACK_PACKAGES)?;
     let onnx_python = ensure_onnx_venv(&tools_dir)?;
     Ok(Tools { ort_dylib, validator_module, tools_dir, depthai_python, browser_dir, onnx_python })
 }
