@@ -335,9 +335,10 @@ mod tests {
 
     fn next_avatar_event(c: &Client) -> Event {
         loop {
-            match c.wait(Duration::from_secs(10)).expect("an event") {
-                e @ (Event::Avatar { .. } | Event::AvatarFailed(_)) => return e,
-                _ => {}
+            if let e @ (Event::Avatar { .. } | Event::AvatarFailed(_)) =
+                c.wait(Duration::from_secs(10)).expect("an event")
+            {
+                return e;
             }
         }
     }

@@ -395,17 +395,7 @@ fn meshopt_buffers(
         {
             vec![0; length]
         } else if let Some(uri) = b["uri"].as_str() {
-            match uri.strip_prefix("data:") {
-                Some(data) => {
-                    let (_, payload) =
-                        data.split_once(";base64,").ok_or(format!("buffer {k}: not a base64 data URI"))?;
-                    lifelike_api::base64_decode(payload).map_err(|e| format!("buffer {k}: {e}"))?
-                }
-                None => {
-                    let path = base.unwrap_or(Path::new(".")).join(uri);
-                    std::fs::read(&path).map_err(|e| format!("buffer {k}: {}: {e}", path.display()))?
-                }
-            }
+            read_uri(uri, base).map_err(|e| format!("buffer {k}: {e}"))?
         } else {
             blob.take().ok_or(format!("buffer {k}: no data (no uri and no GLB binary chunk)"))?
         };
@@ -415,6 +405,20 @@ fn meshopt_buffers(
         out.push(gltf::buffer::Data(data));
     }
     Ok(out)
+}
+
+/// The bytes a glTF URI names: a base64 data URI, or a file relative to the glTF's folder.
+fn read_uri(uri: &str, base: Option<&Path>) -> Result<Vec<u8>, String> {
+    match uri.strip_prefix("data:") {
+        Some(data) => {
+            let (_, payload) = data.split_once(";base64,").ok_or("not a base64 data URI")?;
+            lifelike_api::base64_decode(payload)
+        }
+        None => {
+            let path = base.unwrap_or(Path::new(".")).join(uri);
+            std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))
+        }
+    }
 }
 
 /// Decodes every EXT_meshopt_compression buffer view into the bytes its (fallback) buffer view names: the
@@ -530,17 +534,7 @@ fn decode_images(
                     let range = view.offset()..view.offset() + view.length();
                     buffer.get(range).ok_or(format!("{which}: its buffer view is out of range"))?.to_vec()
                 }
-                gltf::image::Source::Uri { uri, .. } => match uri.strip_prefix("data:") {
-                    Some(data) => {
-                        let (_, payload) =
-                            data.split_once(";base64,").ok_or(format!("{which}: not a base64 data URI"))?;
-                        lifelike_api::base64_decode(payload).map_err(|e| format!("{which}: {e}"))?
-                    }
-                    None => {
-                        let path = base.unwrap_or(Path::new(".")).join(uri);
-                        std::fs::read(&path).map_err(|e| format!("{which}: {}: {e}", path.display()))?
-                    }
-                },
+                gltf::image::Source::Uri { uri, .. } => read_uri(uri, base).map_err(|e| format!("{which}: {e}"))?,
             };
             let decoded = image::load_from_memory(&bytes).map_err(|e| format!("{which}: {e}"))?.to_rgba8();
             let (width, height) = decoded.dimensions();
