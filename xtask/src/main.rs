@@ -147,7 +147,12 @@ fn test(root: &Path, extra: &[String]) -> Result<()> {
 fn cargo_test(root: &Path, tools: &setup::Tools, args: &[&str]) -> Result<(u64, u64)> {
     use std::io::BufRead;
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let mut child = Command::new(&cargo)
+    let mut command = Command::new(&cargo);
+    // A clean CI clone never rebuilds incrementally: the incremental caches would only take disk (1.8 GB).
+    if std::env::var_os("CI").is_some_and(|v| v == "true") {
+        command.env("CARGO_INCREMENTAL", "0");
+    }
+    let mut child = command
         .args(args)
         .current_dir(root)
         .envs(tools.child_env())
