@@ -97,6 +97,62 @@ fn main() {
             .filter_map(|(d, t)| d.map(|d| d.pixel.distance(camera.project(*t).0)))
             .collect();
         let keypoint_px = misses.iter().sum::<f32>() / misses.len().max(1) as f32;
+        if first == last {
+            // One guest: which keypoints the detector misplaced (pixels, with its confidence), and which fitted
+            // joints are off (cm).
+            let named_misses: Vec<String> = detected
+                .iter()
+                .zip(&true_keypoints)
+                .enumerate()
+                .filter_map(|(k, (d, t))| {
+                    d.map(|d| format!("{k}:{:.0}px@{:.2}", d.pixel.distance(camera.project(*t).0), d.confidence))
+                })
+                .collect();
+            println!("keypoints (COCO-17 then feet): {}", named_misses.join(" "));
+            let joints: Vec<String> = keep
+                .iter()
+                .map(|&j| {
+                    let d = 100.0 * (fitted[j] - truth[j]);
+                    let name = body.bones[j].name.trim_start_matches("mixamorig:");
+                    format!("{name} {:.1} ({:+.1} {:+.1} {:+.1})", d.length(), d.x, d.y, d.z)
+                })
+                .collect();
+            // The elbows' bend towards the body's front (negative: bent backwards, which no elbow does).
+            let bend = |j: &[Vec3], side: &str| {
+                let at = |part: &str| j[named(&format!("{side}{part}"))];
+                let (upper, fore) = ((at("ForeArm") - at("Arm")).normalize(), (at("Hand") - at("ForeArm")).normalize());
+                let across = j[named("LeftUpLeg")] - j[named("RightUpLeg")];
+                let forward = across.cross(Vec3::Y).normalize();
+                (fore - fore.dot(upper) * upper).dot(forward).clamp(-1.0, 1.0).asin().to_degrees()
+            };
+            // The same bend in the landmark model's world landmarks (x right, y down, z away from the camera).
+            let world_bend = |side: &str| {
+                let at = |part: &str| {
+                    let i = lifelike_core::person::pose::landmark_index(&format!("{side}_{part}")).expect("a landmark");
+                    Vec3::from(prior.landmarks.world[i])
+                };
+                let (upper, fore) =
+                    ((at("elbow") - at("shoulder")).normalize(), (at("wrist") - at("elbow")).normalize());
+                let across = at("hip") - {
+                    let other = if side == "left" { "right" } else { "left" };
+                    let i = lifelike_core::person::pose::landmark_index(&format!("{other}_hip")).unwrap();
+                    Vec3::from(prior.landmarks.world[i])
+                };
+                let across = if side == "left" { across } else { -across };
+                let forward = across.cross(Vec3::NEG_Y).normalize();
+                (fore - fore.dot(upper) * upper).dot(forward).clamp(-1.0, 1.0).asin().to_degrees()
+            };
+            println!(
+                "elbow bend forwards, degrees: fitted left {:+.0} right {:+.0}, true left {:+.0} right {:+.0}, world landmarks left {:+.0} right {:+.0}",
+                bend(&fitted, "Left"),
+                bend(&fitted, "Right"),
+                bend(&truth, "Left"),
+                bend(&truth, "Right"),
+                world_bend("left"),
+                world_bend("right")
+            );
+            println!("joints, fitted less true (cm: distance, x y z): {}", joints.join(", "));
+        }
         let top = |v: &[Vec3]| v[..body.body_vertex_count].iter().map(|p| p.y).fold(f32::MIN, f32::max);
         let height_cm = 100.0 * (top(&prior.fit.bind_vertices) - top(&subject.bind_vertices));
         println!(

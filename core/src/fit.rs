@@ -123,6 +123,11 @@ const TORSO_INSET: f32 = 0.25;
 /// Noise of a measured left/right depth difference, metres (the sensor's few millimetres, clothes, the body's
 /// own asymmetry).
 const TORSO_DEPTH_SIGMA_M: f64 = 0.02;
+/// How far an elbow may bend backwards past straight (sine of the angle; about 5 degrees, what many people's
+/// elbows allow), and how hard the limit holds beyond it. A frontal photo shows a forearm bent forwards and one
+/// bent backwards alike; only the forwards bend is a human elbow.
+const ELBOW_HYPEREXTENSION_SIN: f32 = 0.087;
+const ELBOW_LIMIT_SIGMA: f64 = 0.03;
 const ROOT: usize = 6;
 const PARAMS: usize = SHAPE + ROOT + 3 * POSED_BONES.len();
 /// Keypoints on the face and hips are placed differently by detectors and by the mesh regressor: trust them less.
@@ -171,6 +176,9 @@ struct Problem<'a> {
     feet: [Foot; 2],
     /// LeftFoot, RightFoot, Hips, Neck, Head.
     upright_bones: [usize; 5],
+    /// Per side, the Arm, ForeArm and Hand bones (their heads: shoulder, elbow, wrist); then LeftUpLeg, RightUpLeg.
+    elbow_bones: [[usize; 3]; 2],
+    hip_bones: [usize; 2],
     /// Per image column, the bottom edge of its lowest mask pixel (None: an empty column).
     column_bottom: Vec<Option<f32>>,
     /// Per torso pair the sensor measured: the pair, and the measured depth of its left point less its right.
@@ -335,6 +343,13 @@ impl Problem<'_> {
         for (now, stance) in leaned.iter().zip(&shaped.upright) {
             r.push(((now - stance) / UPRIGHT_SIGMA_M) as f64);
         }
+        // Elbows flex forwards only. Without this the fit chose either bend with equal ease and bent the
+        // forearms of dev guests 5-10 degrees backwards, their hands 10-18 cm behind where they were.
+        let world = shaped.skeleton.world_transforms(&pose);
+        let head = |b: usize| Vec3::from(world[b].translation);
+        for bend in self.elbow_bones.map(|bones| elbow_bend(bones.map(head), self.hip_bones.map(head))) {
+            r.push(((-bend - ELBOW_HYPEREXTENSION_SIN).max(0.0) as f64) / ELBOW_LIMIT_SIGMA);
+        }
         // Guests stand on both feet, flat: a leg swung towards the camera looks much like a straight one from the
         // front, so each foot's heel and toes are held on the floor, not just the body's lowest point (with only
         // its lowest point held, a fitted foot tipped its toes 4.5 cm up and met the mask's bottom 10 cm in front
@@ -345,6 +360,16 @@ impl Problem<'_> {
         }
         r
     }
+}
+
+/// How far the forearm bends towards the body's front, as the sine of the angle: the forearm's direction, less its
+/// part along the upper arm, along the body's forward direction (from the hips, left to right, and the vertical).
+/// `arm` is the shoulder, elbow and wrist; `hips` the left and right hip joints.
+fn elbow_bend([shoulder, elbow, wrist]: [Vec3; 3], [left_hip, right_hip]: [Vec3; 2]) -> f32 {
+    let upper = (elbow - shoulder).normalize_or_zero();
+    let fore = (wrist - elbow).normalize_or_zero();
+    let forward = (left_hip - right_hip).cross(Vec3::Y).normalize_or_zero();
+    (fore - fore.dot(upper) * upper).dot(forward)
 }
 
 /// For each torso pair both of whose keypoints were detected: the sensor's depth at each point moved
@@ -437,6 +462,13 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         return Err(Error::Invalid("the body model lacks a bone the fit poses".into()));
     }
     let upright_bones: [usize; 5] = upright.try_into().unwrap();
+    let bone =
+        |name: &str| model.bone_index(name).ok_or_else(|| Error::Invalid(format!("the body model lacks {name}")));
+    let arm = |side: &str| -> Result<[usize; 3]> {
+        Ok([bone(&format!("{side}Arm"))?, bone(&format!("{side}ForeArm"))?, bone(&format!("{side}Hand"))?])
+    };
+    let elbow_bones = [arm("Left")?, arm("Right")?];
+    let hip_bones = [bone("LeftUpLeg")?, bone("RightUpLeg")?];
     let samples: Vec<u32> = (0..model.body_vertex_count as u32).step_by(4).collect();
     let (w, h) = (obs.mask.width as usize, obs.mask.height as usize);
     let mut boundary: Vec<Vec2> = (0..w * h)
@@ -495,6 +527,8 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         reach_cap_px,
         feet: feet.clone(),
         upright_bones,
+        elbow_bones,
+        hip_bones,
         column_bottom: column_bottom.clone(),
         torso_depth: torso_depth.clone(),
         cache: Default::default(),
@@ -512,6 +546,8 @@ pub fn fit_body(model: &BodyModel, obs: &FitObservation, options: &FitOptions) -
         reach_cap_px,
         feet,
         upright_bones,
+        elbow_bones,
+        hip_bones,
         column_bottom,
         torso_depth,
         cache: Default::default(),
@@ -664,6 +700,31 @@ mod tests {
         for i in 0..3 {
             let ax: f64 = (0..3).map(|j| a[i * 3 + j] * x[j]).sum();
             assert!((ax - [1.0, 2.0, 3.0][i]).abs() < 1e-12);
+        }
+    }
+
+    /// The bend is the sine of the forearm's angle towards the body's front: +sin for a forward flexion, -sin for
+    /// a backward one, 0 for a straight arm or one bent sideways, whichever way the body is turned.
+    #[test]
+    fn the_elbow_bend_is_the_sine_of_the_forearms_angle_to_the_front() {
+        for turn_deg in [0.0f32, 35.0, -120.0] {
+            let turn = Quat::from_rotation_y(turn_deg.to_radians());
+            let hips = [turn * Vec3::new(0.1, 1.0, 0.0), turn * Vec3::new(-0.1, 1.0, 0.0)];
+            let (shoulder, elbow) = (turn * Vec3::new(0.2, 1.4, 0.0), turn * Vec3::new(0.4, 1.2, 0.0));
+            let along = (elbow - shoulder).normalize();
+            let front = turn * Vec3::Z;
+            let sideways = along.cross(front);
+            for (angle_deg, towards, expected_sign) in
+                [(20.0f32, front, 1.0f32), (20.0, -front, -1.0), (0.0, front, 0.0), (30.0, sideways, 0.0)]
+            {
+                let a = angle_deg.to_radians();
+                let wrist = elbow + 0.25 * (along * a.cos() + towards * a.sin());
+                let bend = elbow_bend([shoulder, elbow, wrist], hips);
+                assert!(
+                    (bend - expected_sign * a.sin()).abs() < 1e-5,
+                    "turn {turn_deg}, {angle_deg} degrees: bend {bend}"
+                );
+            }
         }
     }
 }

@@ -42,8 +42,9 @@ impl Stance {
         let elbow = self.elbow_deg.to_radians();
         for (side, sign) in [("Left", 1.0f32), ("Right", -1.0)] {
             let arm = Vec3::new(sign * c, -s, 0.0);
-            // The forearm bends forwards from the arm's line.
-            let forearm = Quat::from_axis_angle(arm.cross(Vec3::Z).normalize(), -sign * elbow) * arm;
+            // The forearm bends forwards from the arm's line, in the plane of the arm and the body's front, on
+            // both sides (an elbow flexes; it does not bend backwards).
+            let forearm = arm * elbow.cos() + Vec3::Z * elbow.sin();
             for (part, direction) in [("Arm", arm), ("ForeArm", forearm), ("Hand", forearm)] {
                 if let Some(b) = bone(&format!("{side}{part}")) {
                     skeleton.aim(&mut pose, b, direction);

@@ -139,3 +139,29 @@ fn the_lens_and_resolution_are_configurable_and_the_intrinsics_follow() {
     assert!((k.fx - expected_fx).abs() < 0.01 * expected_fx && (k.fy - k.fx).abs() < 1e-3, "{k:?}");
     assert!((k.cx - 160.0).abs() < 1e-3 && (k.cy - 90.0).abs() < 1e-3);
 }
+
+/// Both elbows flex forwards by the stance's bend (an elbow does not bend backwards): the forearm's direction,
+/// less its part along the upper arm, points to the body's front, at the sampled angle, on the left as on the right.
+#[test]
+fn both_elbows_bend_forwards_by_the_stances_angle() {
+    use lifelike_sim::Subject;
+    let model = model();
+    let named = |name: &str| model.bone_index(name).unwrap();
+    for seed in [3u64, 203, 777] {
+        let subject = Subject::sample(model, seed, 64);
+        let joints = subject.joints();
+        let across = joints[named("mixamorig:LeftUpLeg")] - joints[named("mixamorig:RightUpLeg")];
+        let forward = across.cross(Vec3::Y).normalize();
+        for side in ["Left", "Right"] {
+            let at = |part: &str| joints[named(&format!("mixamorig:{side}{part}"))];
+            let upper = (at("ForeArm") - at("Arm")).normalize();
+            let fore = (at("Hand") - at("ForeArm")).normalize();
+            let bend = (fore - fore.dot(upper) * upper).dot(forward).clamp(-1.0, 1.0).asin().to_degrees();
+            assert!(
+                (bend - subject.stance.elbow_deg).abs() < 1.0,
+                "seed {seed}, {side} elbow: bent {bend:.1} degrees forwards, the stance says {:.1}",
+                subject.stance.elbow_deg
+            );
+        }
+    }
+}

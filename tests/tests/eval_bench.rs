@@ -315,6 +315,14 @@ fn a_rig_facing_away_is_turned_to_the_camera_and_the_fit_is_scored_against_its_j
     // MakeHuman's and the rig's joint rules agree here (the rig is the body's own), so the error is the fit's.
     assert!(fit.joint_error_cm < 8.0, "joint error {} cm", fit.joint_error_cm);
     assert!(run.table.contains("### The fit against the subject's own skeleton"));
+    // Per joint: one entry per matched joint, by the rig's names, whose mean is the headline figure.
+    assert_eq!(fit.per_joint_cm.len(), fit.joints);
+    let mean = fit.per_joint_cm.iter().map(|(_, e)| e).sum::<f32>() / fit.joints as f32;
+    assert!((mean - fit.joint_error_cm).abs() < 1e-4, "per-joint mean {mean} against {}", fit.joint_error_cm);
+    for name in ["Hips", "Head", "LeftLeg", "RightForeArm"] {
+        assert!(fit.per_joint_cm.iter().any(|(n, _)| n == name), "{name} is scored");
+    }
+    assert!(run.table.contains("#### Per joint") && run.table.contains("| LeftLeg | 1 |"), "{}", run.table);
 }
 
 /// A rig whose arms rest folded forward (not the T-pose or A-pose a loader might expect) is still put into the

@@ -169,6 +169,8 @@ pub struct FitScore {
     pub joint_error_cm: f32,
     /// How many joints were matched by name.
     pub joints: usize,
+    /// Each matched joint's error, by the subject's bone name (prefix dropped), cm, in the body's bone order.
+    pub per_joint_cm: Vec<(String, f32)>,
     /// The fitted hips' left-to-right axis against the subject's, about the vertical, degrees (0 when the
     /// subject's skeleton names no legs).
     pub turn_error_deg: f32,
@@ -178,14 +180,17 @@ pub struct FitScore {
 /// joints both have; None when none match (a file without a Mixamo-named rig).
 pub fn fit_against_rig(body: &BodyModel, fitted: &[glam::Vec3], rig: &[(String, glam::Vec3)]) -> Option<FitScore> {
     let find = |name: &str| rig.iter().find(|(n, _)| n == name).map(|(_, p)| *p);
-    let pairs: Vec<(glam::Vec3, glam::Vec3)> = crate::demo::scored_joints(body)
+    let per_joint_cm: Vec<(String, f32)> = crate::demo::scored_joints(body)
         .into_iter()
-        .filter_map(|b| Some((fitted[b], find(subjects::bare_bone_name(&body.bones[b].name))?)))
+        .filter_map(|b| {
+            let name = subjects::bare_bone_name(&body.bones[b].name);
+            Some((name.to_string(), 100.0 * fitted[b].distance(find(name)?)))
+        })
         .collect();
-    if pairs.is_empty() {
+    if per_joint_cm.is_empty() {
         return None;
     }
-    let joint_error_cm = 100.0 * pairs.iter().map(|(f, t)| f.distance(*t)).sum::<f32>() / pairs.len() as f32;
+    let joint_error_cm = per_joint_cm.iter().map(|(_, e)| e).sum::<f32>() / per_joint_cm.len() as f32;
     let bone =
         |name: &str| body.bones.iter().position(|b| subjects::bare_bone_name(&b.name) == name).map(|b| fitted[b]);
     let yaw = |v: glam::Vec3| v.z.atan2(v.x);
@@ -197,7 +202,39 @@ pub fn fit_against_rig(body: &BodyModel, fitted: &[glam::Vec3], rig: &[(String, 
         }
         _ => 0.0,
     };
-    Some(FitScore { joint_error_cm, joints: pairs.len(), turn_error_deg })
+    Some(FitScore { joint_error_cm, joints: per_joint_cm.len(), per_joint_cm, turn_error_deg })
+}
+
+/// The `n` worst joints of one fit, "name cm, ...".
+fn worst_joints(fit: &FitScore, n: usize) -> String {
+    let mut joints: Vec<&(String, f32)> = fit.per_joint_cm.iter().collect();
+    joints.sort_by(|a, b| b.1.total_cmp(&a.1));
+    joints.iter().take(n).map(|(name, e)| format!("{name} {e:.1} cm")).collect::<Vec<_>>().join(", ")
+}
+
+/// The fit's error joint by joint over every scored subject: mean and worst (with whose), worst joints first, so
+/// that what the fit gets wrong (shins, a turned hip, an arm's depth) reads at a glance.
+fn per_joint_table(fits: &[(String, &FitScore)]) -> String {
+    let mut joints: Vec<(&str, Vec<(&str, f32)>)> = Vec::new();
+    for (label, fit) in fits {
+        for (name, error) in &fit.per_joint_cm {
+            match joints.iter_mut().find(|(n, _)| n == name) {
+                Some((_, errors)) => errors.push((label, *error)),
+                None => joints.push((name, vec![(label, *error)])),
+            }
+        }
+    }
+    let mean = |errors: &[(&str, f32)]| errors.iter().map(|(_, e)| e).sum::<f32>() / errors.len() as f32;
+    joints.sort_by(|a, b| mean(&b.1).total_cmp(&mean(&a.1)));
+    let mut md = String::from(
+        "\n#### Per joint, over these subjects (worst first)\n\n| joint | subjects | mean cm | worst cm | worst subject |\n|---|---|---|---|---|\n",
+    );
+    for (name, errors) in &joints {
+        let (worst_label, worst) =
+            errors.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1)).expect("a joint is listed with an error");
+        md.push_str(&format!("| {name} | {} | {:.2} | {worst:.2} | {worst_label} |\n", errors.len(), mean(errors)));
+    }
+    md
 }
 
 /// What every subject of a run shares.
@@ -507,8 +544,11 @@ fn evaluate(
     let fit_score = fit_against_rig(body, &prior.fit.joints(), &rig_joints);
     if let Some(f) = &fit_score {
         eprintln!(
-            "  fit: mean joint error {:.2} cm over {} joints, turn error {:+.1} degrees",
-            f.joint_error_cm, f.joints, f.turn_error_deg
+            "  fit: mean joint error {:.2} cm over {} joints, turn error {:+.1} degrees; worst joints {}",
+            f.joint_error_cm,
+            f.joints,
+            f.turn_error_deg,
+            worst_joints(f, 3)
         );
     }
     // Both meshes in the booth frame, for re-scoring with any other tool.
@@ -677,7 +717,12 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
             "name": r.name,
             "booth": r.booth,
             "error": r.error,
-            "fit": r.fit.as_ref().map(|f| json!({"joint_error_cm": f.joint_error_cm, "joints": f.joints, "turn_error_deg": f.turn_error_deg})),
+            "fit": r.fit.as_ref().map(|f| json!({
+                "joint_error_cm": f.joint_error_cm,
+                "joints": f.joints,
+                "turn_error_deg": f.turn_error_deg,
+                "per_joint_cm": f.per_joint_cm.iter().map(|(n, e)| (n.clone(), json!(e))).collect::<serde_json::Map<_, _>>(),
+            })),
             "sds": json!({"steps": r.sds_steps, "mean_step_ms": r.sds_step_ms}),
             "person_mask": json!({"iou": r.mask_iou, "missed_px": r.mask_missed_px, "extra_px": r.mask_extra_px}),
             "stages_ms": r.stages_ms.iter().map(|(s, ms)| json!({"stage": s, "ms": ms})).collect::<Vec<_>>(),
@@ -754,6 +799,7 @@ fn report(options: &EvalOptions, results: &[SubjectResult], peak_rss_mb: f64, to
             fits.iter().map(|(_, f)| f.joint_error_cm).sum::<f32>() / n,
             fits.iter().map(|(_, f)| f.turn_error_deg.abs()).sum::<f32>() / n
         ));
+        md.push_str(&per_joint_table(&fits));
     }
     md.push_str(
         "\n### The paper's protocol (ICON's evaluator, as TeCH's Table 1)\n\nChamfer and P2S as above (the protocols \
