@@ -31,7 +31,7 @@ fn card(w: u32, h: u32, k: u32) -> RgbImage {
         } else if y < 2 * h / 3 {
             Rgb([(x * 255 / w) as u8, (y * 255 / h) as u8, ((x + y + k) % 256) as u8])
         } else {
-            let v = if (x / 2 + y / 2 + k) % 2 == 0 { 230 } else { 20 };
+            let v = if (x / 2 + y / 2 + k).is_multiple_of(2) { 230 } else { 20 };
             Rgb([v, v, v])
         }
     })

@@ -43,7 +43,7 @@ impl DepthImage {
     /// Depth in metres at a pixel, None where there is no measurement.
     pub fn metres(&self, x: u32, y: u32) -> Option<f32> {
         let d = self.millimetres[(y * self.width + x) as usize];
-        (d != 0).then(|| d as f32 * 1e-3)
+        (d != 0).then_some(d as f32 * 1e-3)
     }
 }
 

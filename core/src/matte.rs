@@ -134,10 +134,10 @@ impl PersonMask {
         let (w, h) = (self.width as usize, self.height as usize);
         for y in 0..h {
             for x in 0..w {
-                if x == 0 || y == 0 || x == w - 1 || y == h - 1 {
-                    if let Some(r) = reaches_border.get_mut(labels.label[y * w + x]) {
-                        *r = true;
-                    }
+                if (x == 0 || y == 0 || x == w - 1 || y == h - 1)
+                    && let Some(r) = reaches_border.get_mut(labels.label[y * w + x])
+                {
+                    *r = true;
                 }
             }
         }
@@ -261,7 +261,7 @@ mod tests {
         let d = distance_to(&inside, w, h);
         for y in 0..7 {
             for x in 0..9 {
-                let expected = (((x as f32 - 4.0).powi(2) + (y as f32 - 3.0).powi(2)) as f32).sqrt();
+                let expected = ((x as f32 - 4.0).powi(2) + (y as f32 - 3.0).powi(2)).sqrt();
                 assert!((d[y * 9 + x] - expected).abs() < 1e-5, "({x},{y}) {} vs {expected}", d[y * 9 + x]);
             }
         }

@@ -25,7 +25,7 @@ fn random_unit(rng: &mut SplitMix64) -> Vec3 {
 /// A bumpy closed blob (icosphere, radial noise) or a soup of overlapping open triangles, seen by a random camera.
 fn random_scene(seed: u64, size: u32) -> (Camera, Vec<Vec3>, Vec<[u32; 3]>) {
     let mut rng = SplitMix64::new(seed);
-    let (positions, triangles) = if seed % 2 == 0 {
+    let (positions, triangles) = if seed.is_multiple_of(2) {
         let (v, f) = icosphere(1);
         let v = v.iter().map(|p| *p * rng.range(0.8, 1.15) * 0.8).collect();
         (v, f)
@@ -326,7 +326,7 @@ fn degenerate_meshes_give_defined_results_and_finite_gradients() {
     let (positions, triangles) = degenerate_fan();
     let r = diff::rasterize(&camera, &positions, &triangles).unwrap();
     assert!(r.triangle.iter().all(|&t| t == 0 || t == NO_TRIANGLE), "only the good triangle is drawn");
-    assert!(r.triangle.iter().any(|&t| t == 0));
+    assert!(r.triangle.contains(&0));
     let p: Vec<V3<f32>> = diff::to_arrays(&positions);
     let topo = Topology::new(&triangles);
     let frame = Frame::new(&camera, &p, &triangles, &r).unwrap();

@@ -167,6 +167,55 @@ fn parse_report(line: &str) -> Result<ValidationReport, String> {
     })
 }
 
+/// The folder with the browser test's npm packages (`three/`, `model-viewer/`), installed by `cargo xtask setup`.
+fn browser_tools() -> Result<PathBuf, String> {
+    let dir = match std::env::var_os("LIFELIKE_BROWSER_TOOLS") {
+        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
+        _ => workspace_root().join("target/tools/browser"),
+    };
+    if dir.join("three/node_modules/three/package.json").is_file()
+        && dir.join("model-viewer/node_modules/@google/model-viewer/package.json").is_file()
+    {
+        Ok(dir)
+    } else {
+        Err(format!("three.js and model-viewer not installed in {}: run `cargo xtask setup`", dir.display()))
+    }
+}
+
+/// Opens a GLB in three.js and in `<model-viewer>` in headless Chromium (tests/browser/viewers.mjs) and returns
+/// what they reported; the pictures the spec asks for are written into `out_dir`.
+pub fn open_in_viewers(glb: &Path, spec: &Value, out_dir: &Path) -> Result<Value, String> {
+    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    let spec_path = out_dir.join("spec.json");
+    std::fs::write(&spec_path, spec.to_string()).map_err(|e| format!("{}: {e}", spec_path.display()))?;
+    run_browser_check("viewers.mjs", &[glb, &spec_path, out_dir])
+}
+
+/// Runs one of the browser checks in tests/browser/ under node with the installed browser tools and returns the
+/// JSON report it prints last. `Err` when it could not run, never because of what it found.
+pub fn run_browser_check(script: &str, args: &[&Path]) -> Result<Value, String> {
+    let tools = browser_tools()?;
+    let script = workspace_root().join("tests/browser").join(script);
+    let output = Command::new("node")
+        .arg(&script)
+        .args(args)
+        .env("LIFELIKE_BROWSER_TOOLS", &tools)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| format!("cannot start `node` for {}: {e}; run `cargo xtask setup`", script.display()))?;
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    if !output.status.success() {
+        return Err(format!(
+            "the browser check {} could not run ({}): {}",
+            script.display(),
+            output.status,
+            String::from_utf8_lossy(&output.stderr).trim()
+        ));
+    }
+    let line = stdout.lines().rev().find(|l| l.starts_with('{')).ok_or("the browser check printed no report")?;
+    serde_json::from_str(line).map_err(|e| format!("unreadable browser report ({e}): {line}"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -266,53 +315,4 @@ mod tests {
         assert!(text.contains("error GLB_LENGTH_MISMATCH: Declared length (100)"), "{text}");
         assert!(text.contains("(at byte 12)"), "{text}");
     }
-}
-
-/// The folder with the browser test's npm packages (`three/`, `model-viewer/`), installed by `cargo xtask setup`.
-fn browser_tools() -> Result<PathBuf, String> {
-    let dir = match std::env::var_os("LIFELIKE_BROWSER_TOOLS") {
-        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-        _ => workspace_root().join("target/tools/browser"),
-    };
-    if dir.join("three/node_modules/three/package.json").is_file()
-        && dir.join("model-viewer/node_modules/@google/model-viewer/package.json").is_file()
-    {
-        Ok(dir)
-    } else {
-        Err(format!("three.js and model-viewer not installed in {}: run `cargo xtask setup`", dir.display()))
-    }
-}
-
-/// Opens a GLB in three.js and in `<model-viewer>` in headless Chromium (tests/browser/viewers.mjs) and returns
-/// what they reported; the pictures the spec asks for are written into `out_dir`.
-pub fn open_in_viewers(glb: &Path, spec: &Value, out_dir: &Path) -> Result<Value, String> {
-    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
-    let spec_path = out_dir.join("spec.json");
-    std::fs::write(&spec_path, spec.to_string()).map_err(|e| format!("{}: {e}", spec_path.display()))?;
-    run_browser_check("viewers.mjs", &[glb, &spec_path, out_dir])
-}
-
-/// Runs one of the browser checks in tests/browser/ under node with the installed browser tools and returns the
-/// JSON report it prints last. `Err` when it could not run, never because of what it found.
-pub fn run_browser_check(script: &str, args: &[&Path]) -> Result<Value, String> {
-    let tools = browser_tools()?;
-    let script = workspace_root().join("tests/browser").join(script);
-    let output = Command::new("node")
-        .arg(&script)
-        .args(args)
-        .env("LIFELIKE_BROWSER_TOOLS", &tools)
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|e| format!("cannot start `node` for {}: {e}; run `cargo xtask setup`", script.display()))?;
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    if !output.status.success() {
-        return Err(format!(
-            "the browser check {} could not run ({}): {}",
-            script.display(),
-            output.status,
-            String::from_utf8_lossy(&output.stderr).trim()
-        ));
-    }
-    let line = stdout.lines().rev().find(|l| l.starts_with('{')).ok_or("the browser check printed no report")?;
-    serde_json::from_str(line).map_err(|e| format!("unreadable browser report ({e}): {line}"))
 }

@@ -274,7 +274,7 @@ fn a_missing_model_file_is_named_in_the_error() {
             std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
         }
     }
-    let err = lifelike_core::person::PersonModels::load(&dir).err().expect("a model is missing").to_string();
+    let err = lifelike_core::person::PersonModels::load(&dir).expect_err("a model is missing").to_string();
     assert!(err.contains("pose_landmark_full.onnx"), "{err}");
 }
 

@@ -232,7 +232,7 @@ fn with_edited_json(glb: &[u8], edit: impl FnOnce(&mut serde_json::Value)) -> Ve
     let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_len]).unwrap();
     edit(&mut json);
     let mut text = serde_json::to_vec(&json).unwrap();
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
     let rest = &glb[20 + json_len..];
@@ -288,7 +288,7 @@ fn a_rig_facing_away_is_turned_to_the_camera_and_the_fit_is_scored_against_its_j
         // Turned back by what the file turned it (180 either way round).
         let back = (loaded.turned_deg + turn).rem_euclid(360.0);
         assert!(
-            back < 0.05 || back > 359.95,
+            !(0.05..=359.95).contains(&back),
             "{}: turned {} for a {turn} degree file",
             path.display(),
             loaded.turned_deg

@@ -16,11 +16,11 @@ fn scratch(name: &str) -> PathBuf {
 /// A GLB container of `json` and one binary chunk.
 fn glb(json: &Value, bin: &[u8]) -> Vec<u8> {
     let mut text = serde_json::to_vec(json).unwrap();
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
     let mut bin = bin.to_vec();
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let mut out = Vec::new();
@@ -358,7 +358,7 @@ fn a_quantized_subject_reads_as_its_float_original() {
     let add = |packed: &mut Vec<u8>, bytes: &[u8]| {
         let at = packed.len();
         packed.extend(bytes);
-        while packed.len() % 4 != 0 {
+        while !packed.len().is_multiple_of(4) {
             packed.push(0);
         }
         (at, bytes.len())

@@ -208,7 +208,7 @@ fn bad_input_gives_a_clear_error_or_the_body_prior_never_a_torn_mesh() {
     let prior_run = run(&mut b, None);
     assert!(matches!(prior_run.kind, AvatarKind::BodyPrior { .. }));
     let fit = &prior_run.prior.fit;
-    let camera = b.camera().clone();
+    let camera = *b.camera();
     let profile = GeometryProfile::ci();
 
     // A degenerate mask (a single row): refused before any work.
@@ -295,7 +295,7 @@ fn stretch(avatar: &lifelike_core::avatar::Avatar) -> (f64, f32) {
 
 fn clone_fit(f: &lifelike_core::fit::FitResult) -> lifelike_core::fit::FitResult {
     lifelike_core::fit::FitResult {
-        params: f.params.clone(),
+        params: f.params,
         pose: f.pose.clone(),
         bind_vertices: f.bind_vertices.clone(),
         skeleton: f.skeleton.clone(),

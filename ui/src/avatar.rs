@@ -128,7 +128,7 @@ impl AvatarModel {
         if normals.len() != n || uvs.len() != n || joints.len() != n || weights.len() != n {
             return Err("the mesh's attributes have different lengths".into());
         }
-        if indices.len() % 3 != 0 || indices.iter().any(|&i| i as usize >= n) {
+        if !indices.len().is_multiple_of(3) || indices.iter().any(|&i| i as usize >= n) {
             return Err("the mesh's indices are not triangles of its vertices".into());
         }
         let triangles: Vec<[u32; 3]> = indices.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();

@@ -24,7 +24,10 @@ pub struct Frame {
     pub rgb: Vec<u8>,
 }
 
+// Events pass through a channel a few dozen times a second: a 400-byte move is nothing, and a boxed Message would
+// only make every match on it longer.
 #[derive(Clone, Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum Event {
     Connected,
     /// The connection ended (or could not be made); the reason, for the log.

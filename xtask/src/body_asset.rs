@@ -225,7 +225,7 @@ struct Blob {
 
 impl Blob {
     fn add(&mut self, name: &str, dtype: &str, shape: &[usize], data: Vec<u8>) {
-        while self.bytes.len() % 8 != 0 {
+        while !self.bytes.len().is_multiple_of(8) {
             self.bytes.push(0);
         }
         let expected: usize = shape.iter().product::<usize>() * dtype_size(dtype);

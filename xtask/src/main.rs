@@ -125,17 +125,32 @@ fn test(root: &Path, extra: &[String]) -> Result<()> {
             failed += 1;
         }
     }
-    // The code is formatted as rustfmt.toml says (issue 12: CI checks it).
+    // The code is formatted as rustfmt.toml says, and clippy finds nothing (issue 12: CI checks both). Clippy
+    // checks every target in the same target folder: about 2 minutes on a clean CI clone, after the tests.
     let cargo_bin = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    match Command::new(&cargo_bin).args(["fmt", "--all", "--", "--check"]).current_dir(root).status() {
-        Ok(status) if status.success() => passed += 1,
-        Ok(status) => {
-            eprintln!("xtask: `cargo fmt --all -- --check` found unformatted code ({status}): run `cargo fmt --all`");
-            failed += 1;
+    let checks: [(&[&str], &str); 2] = [
+        (&["fmt", "--all", "--", "--check"], "run `cargo fmt --all`"),
+        (
+            &["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"],
+            "fix what it names, or allow a lint in Cargo.toml's [workspace.lints.clippy] with the reason",
+        ),
+    ];
+    for (args, fix) in checks {
+        let mut command = Command::new(&cargo_bin);
+        if std::env::var_os("CI").is_some_and(|v| v == "true") {
+            command.env("CARGO_INCREMENTAL", "0");
         }
-        Err(e) => {
-            eprintln!("xtask: cannot run `cargo fmt`: {e}");
-            failed += 1;
+        let shown = format!("cargo {}", args.join(" "));
+        match command.args(args).current_dir(root).status() {
+            Ok(status) if status.success() => passed += 1,
+            Ok(status) => {
+                eprintln!("xtask: `{shown}` failed ({status}): {fix}");
+                failed += 1;
+            }
+            Err(e) => {
+                eprintln!("xtask: cannot run `{shown}` ({e}): `rustup component add rustfmt clippy` installs both");
+                failed += 1;
+            }
         }
     }
     // One closing line for the whole run, whatever order cargo ran the test binaries in.

@@ -74,7 +74,7 @@ impl Ycbcr {
 
 /// Packed YUYV (Y0 U Y1 V per two pixels) with `stride` bytes per row (at least 2 * width) to RGB.
 pub fn yuyv_to_rgb(data: &[u8], width: u32, height: u32, stride: u32, encoding: Ycbcr) -> Result<RgbImage, String> {
-    if width == 0 || height == 0 || width % 2 != 0 {
+    if width == 0 || height == 0 || !width.is_multiple_of(2) {
         return Err(format!("YUYV needs an even, non-zero width (got {width}x{height})"));
     }
     let row = 2 * width as usize;

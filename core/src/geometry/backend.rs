@@ -32,6 +32,8 @@ impl BackendChoice {
 }
 
 /// An opened backend.
+// One per stage run, never moved in a loop: boxing the GPU context would buy nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum Backend {
     Cpu,
     Wgpu(GpuContext),
@@ -74,6 +76,8 @@ impl Backend {
 
 /// Ψ_g with its optimiser, on either backend: forward on any batch, and one training step (forward, backward,
 /// Adam) on the vertices that carry a gradient.
+// One per stage run (see Backend).
+#[allow(clippy::large_enum_variant)]
 pub(crate) enum Psi<'g> {
     Cpu { field: Field<f32>, opt: Adam, tape: Tape, grads: FieldGrads<f32> },
     Wgpu { gpu: GpuField<'g>, opt: Adam, ctx: &'g GpuContext, capacity: usize },

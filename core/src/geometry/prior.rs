@@ -450,14 +450,15 @@ impl GapHull {
                     x += 1;
                 }
                 let (left, right) = (start.checked_sub(1), (x < w).then_some(x));
-                if let (Some(l), Some(r)) = (left, right) {
-                    if front[row + l].is_finite() && front[row + r].is_finite() {
-                        let f = front[row + l].min(front[row + r]);
-                        let b = back[row + l].max(back[row + r]);
-                        for i in start..x {
-                            range[row + i] = (f, b);
-                            gap[row + i] = true;
-                        }
+                if let (Some(l), Some(r)) = (left, right)
+                    && front[row + l].is_finite()
+                    && front[row + r].is_finite()
+                {
+                    let f = front[row + l].min(front[row + r]);
+                    let b = back[row + l].max(back[row + r]);
+                    for i in start..x {
+                        range[row + i] = (f, b);
+                        gap[row + i] = true;
                     }
                 }
             }

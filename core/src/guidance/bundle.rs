@@ -719,7 +719,7 @@ impl DiffusionBundle {
     pub fn from_verified(v: Verified) -> Result<Self> {
         expect_kind(&v, Kind::Diffusion)?;
         let cfg: DiffusionConfig = config(&v)?;
-        if cfg.resolution == 0 || cfg.resolution % 8 != 0 {
+        if cfg.resolution == 0 || !cfg.resolution.is_multiple_of(8) {
             return Err(Error::asset(
                 v.dir.join(MANIFEST_FILE),
                 "diffusion config: resolution must be a multiple of 8",

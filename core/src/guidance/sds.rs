@@ -379,8 +379,9 @@ mod tests {
         let t0 = Instant::now();
         let mut reached_30 = None;
         for step in 0..steps {
-            let g =
-                sds.sds_gradient(&field, &view, false, step).expect(sds.last_error.as_deref().unwrap_or("a gradient"));
+            let g = sds
+                .sds_gradient(&field, &view, false, step)
+                .unwrap_or_else(|| panic!("{}", sds.last_error.as_deref().unwrap_or("a gradient")));
             let k = step as i32 + 1;
             for i in 0..field.len() {
                 m[i] = b1 * m[i] + (1.0 - b1) * g[i];

@@ -549,7 +549,7 @@ impl<'a> GpuFrame<'a> {
                 &self.ids,
                 &self.bary_depth,
                 &attr,
-                &g,
+                g,
                 &grad_attr,
                 &grad_pos,
                 &grad_bary,
