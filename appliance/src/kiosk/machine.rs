@@ -219,11 +219,6 @@ pub fn transition(state: &State, event: &Event, countdown_seconds: u32) -> Optio
     }
 }
 
-/// Whether the state waits for the guest (a walk-away timeout that a keep-alive restarts).
-pub fn waits_for_guest(state: &State) -> bool {
-    state.waits_for_guest()
-}
-
 /// Whether a state belongs to an open visit (the guest's data is in the spool).
 pub fn in_session(state: &State) -> bool {
     !matches!(state, State::Attract | State::Done { .. } | State::Error { cause: ErrorCause::CameraLost, .. })

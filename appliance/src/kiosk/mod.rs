@@ -30,7 +30,7 @@ use export::sha256_hex;
 use journal::{ExportState, FileRow, Journal};
 use lifelike_core::export::Format;
 use lifelike_core::pipeline::AvatarKind;
-use machine::{Effect, Event, Outcome, in_session, timeout, transition, waits_for_guest};
+use machine::{Effect, Event, Outcome, in_session, timeout, transition};
 use pipeline::{Booth, Capture, Pipeline, StageProgress};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -682,7 +682,7 @@ impl Kiosk {
                 return Ok(());
             }
             Command::KeepAlive => {
-                if waits_for_guest(&self.state) {
+                if self.state.waits_for_guest() {
                     self.entered = Instant::now();
                     self.reply(client, Body::Accepted { id });
                     let line = self.state_message();
@@ -910,11 +910,6 @@ impl Kiosk {
             }
         }
         Ok(())
-    }
-
-    /// Whether the operator asked the daemon to stop.
-    pub fn stopped_by_operator(&self) -> bool {
-        self.stopping.is_some()
     }
 }
 
