@@ -127,14 +127,17 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
     // Closer to the truth than the naked fitted body it started from. The ci grid (4.2 cm cubes, 90 steps) and
     // the single front view bound what it reaches: measured 2.17 cm against the naked body's 4.10 cm on this
     // guest since the prior hangs the skirt from the hips round both legs (2.54 with two thickened legs, 3.85
-    // before the fit stood the guest at the right distance); the limit is that with a 10% margin.
+    // before the fit stood the guest at the right distance). Since the simulator's left elbow stopped bending
+    // backwards (both forearms now flex forwards, as people's do), this guest is a different pose: measured
+    // 2.49 cm against the naked body's 3.88, the forearms' flexion being what one front view does not show.
+    // The limit is that with a 10% margin.
     let truth = booth.ground_truth();
     let ours = chamfer_cm(truth.mesh, &clothed.positions, &clothed.triangles);
     let fitted = &run.prior.fit.posed_vertices[..body().body_vertex_count];
     let naked = chamfer_cm(truth.mesh, fitted, &body().triangles);
     println!("Chamfer: geometry stage {ours:.2} cm, fitted body {naked:.2} cm");
     assert!(ours < naked, "the clothed surface ({ours:.2} cm) must beat the naked body ({naked:.2} cm)");
-    assert!(ours <= 2.4, "Chamfer {ours:.2} cm");
+    assert!(ours <= 2.75, "Chamfer {ours:.2} cm");
 
     // Every frame of every clip keeps the edges near their rest length: the transferred weights are smooth, so
     // nothing tears between the legs or at the armpits. Measured as the share of edges (3 mm and longer; marching
