@@ -9,6 +9,7 @@
 use glam::Vec3;
 use lifelike_core::body::BodyModel;
 use lifelike_core::body_prior::{BodyPriorInput, keypoints_from_landmarks, reconstruct};
+use lifelike_core::fit::elbow_bend;
 use lifelike_core::frame::FrameSource;
 use lifelike_core::person::PersonModels;
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
@@ -117,30 +118,26 @@ fn main() {
                     format!("{name} {:.1} ({:+.1} {:+.1} {:+.1})", d.length(), d.x, d.y, d.z)
                 })
                 .collect();
-            // The elbows' bend towards the body's front (negative: bent backwards, which no elbow does).
+            // The elbows' bend towards the body's front (negative: bent backwards, which no elbow does), in
+            // degrees, as the fit's limit measures it.
+            let degrees = |sine: f32| sine.clamp(-1.0, 1.0).asin().to_degrees();
             let bend = |j: &[Vec3], side: &str| {
                 let at = |part: &str| j[named(&format!("{side}{part}"))];
-                let (upper, fore) = ((at("ForeArm") - at("Arm")).normalize(), (at("Hand") - at("ForeArm")).normalize());
-                let across = j[named("LeftUpLeg")] - j[named("RightUpLeg")];
-                let forward = across.cross(Vec3::Y).normalize();
-                (fore - fore.dot(upper) * upper).dot(forward).clamp(-1.0, 1.0).asin().to_degrees()
+                degrees(elbow_bend(
+                    [at("Arm"), at("ForeArm"), at("Hand")],
+                    [j[named("LeftUpLeg")], j[named("RightUpLeg")]],
+                ))
             };
-            // The same bend in the landmark model's world landmarks (x right, y down, z away from the camera).
+            // The same bend in the landmark model's world landmarks (x right, y down, z away from the camera),
+            // turned 180 degrees about x into the booth's axes (y up, z towards the camera).
             let world_bend = |side: &str| {
-                let at = |part: &str| {
-                    let i = lifelike_core::person::pose::landmark_index(&format!("{side}_{part}")).expect("a landmark");
+                let at = |name: &str| {
+                    let i = lifelike_core::person::pose::landmark_index(name).expect("a landmark");
                     Vec3::from(prior.landmarks.world[i])
                 };
-                let (upper, fore) =
-                    ((at("elbow") - at("shoulder")).normalize(), (at("wrist") - at("elbow")).normalize());
-                let across = at("hip") - {
-                    let other = if side == "left" { "right" } else { "left" };
-                    let i = lifelike_core::person::pose::landmark_index(&format!("{other}_hip")).unwrap();
-                    Vec3::from(prior.landmarks.world[i])
-                };
-                let across = if side == "left" { across } else { -across };
-                let forward = across.cross(Vec3::NEG_Y).normalize();
-                (fore - fore.dot(upper) * upper).dot(forward).clamp(-1.0, 1.0).asin().to_degrees()
+                let arm = ["shoulder", "elbow", "wrist"].map(|part| at(&format!("{side}_{part}")));
+                let booth = |p: Vec3| p * Vec3::new(1.0, -1.0, -1.0);
+                degrees(elbow_bend(arm.map(booth), [at("left_hip"), at("right_hip")].map(booth)))
             };
             println!(
                 "elbow bend forwards, degrees: fitted left {:+.0} right {:+.0}, true left {:+.0} right {:+.0}, world landmarks left {:+.0} right {:+.0}",

@@ -203,7 +203,11 @@ impl Problem<'_> {
 
     /// How far in front of the feet' midpoint (world z) the hips, neck and head stand in `pose`.
     fn upright_offsets(&self, skeleton: &Skeleton, pose: &Pose) -> [f32; 3] {
-        let world = skeleton.world_transforms(pose);
+        self.upright_offsets_of(&skeleton.world_transforms(pose))
+    }
+
+    /// [`Self::upright_offsets`] from the pose's world transforms.
+    fn upright_offsets_of(&self, world: &[glam::Affine3A]) -> [f32; 3] {
         let [left, right, hips, neck, head] = self.upright_bones.map(|b| world[b].translation.z);
         let feet = 0.5 * (left + right);
         [hips - feet, neck - feet, head - feet]
@@ -339,13 +343,13 @@ impl Problem<'_> {
         // swing) hardly changes a frontal photo but moves the whole upper body in depth; measured, the fit leaned
         // the dev guests 5-19 cm towards the camera at the head, so the hips, neck and head keep the stance's
         // place in front of the feet within a few centimetres.
-        let leaned = self.upright_offsets(&shaped.skeleton, &pose);
+        let world = shaped.skeleton.world_transforms(&pose);
+        let leaned = self.upright_offsets_of(&world);
         for (now, stance) in leaned.iter().zip(&shaped.upright) {
             r.push(((now - stance) / UPRIGHT_SIGMA_M) as f64);
         }
         // Elbows flex forwards only. Without this the fit chose either bend with equal ease and bent the
-        // forearms of dev guests 5-10 degrees backwards, their hands 10-18 cm behind where they were.
-        let world = shaped.skeleton.world_transforms(&pose);
+        // forearms of three dev guests up to 7 degrees backwards.
         let head = |b: usize| Vec3::from(world[b].translation);
         for bend in self.elbow_bones.map(|bones| elbow_bend(bones.map(head), self.hip_bones.map(head))) {
             r.push(((-bend - ELBOW_HYPEREXTENSION_SIN).max(0.0) as f64) / ELBOW_LIMIT_SIGMA);
@@ -365,7 +369,7 @@ impl Problem<'_> {
 /// How far the forearm bends towards the body's front, as the sine of the angle: the forearm's direction, less its
 /// part along the upper arm, along the body's forward direction (from the hips, left to right, and the vertical).
 /// `arm` is the shoulder, elbow and wrist; `hips` the left and right hip joints.
-fn elbow_bend([shoulder, elbow, wrist]: [Vec3; 3], [left_hip, right_hip]: [Vec3; 2]) -> f32 {
+pub fn elbow_bend([shoulder, elbow, wrist]: [Vec3; 3], [left_hip, right_hip]: [Vec3; 2]) -> f32 {
     let upper = (elbow - shoulder).normalize_or_zero();
     let fore = (wrist - elbow).normalize_or_zero();
     let forward = (left_hip - right_hip).cross(Vec3::Y).normalize_or_zero();
