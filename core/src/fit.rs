@@ -128,6 +128,11 @@ const TORSO_DEPTH_SIGMA_M: f64 = 0.02;
 /// bent backwards alike; only the forwards bend is a human elbow.
 const ELBOW_HYPEREXTENSION_SIN: f32 = 0.087;
 const ELBOW_LIMIT_SIGMA: f64 = 0.03;
+/// How far the upper arms stand out of the body's coronal plane in the booth's A-pose (sine: about 10 degrees).
+const ARM_SWING_SIGMA_SIN: f32 = 0.17;
+/// A relaxed elbow's flexion and its spread (sines: about 10 degrees, give or take 10).
+const ELBOW_REST_FLEX_SIN: f32 = 0.17;
+const ELBOW_FLEX_SIGMA_SIN: f32 = 0.17;
 const ROOT: usize = 6;
 const PARAMS: usize = SHAPE + ROOT + 3 * POSED_BONES.len();
 /// Keypoints on the face and hips are placed differently by detectors and by the mesh regressor: trust them less.
@@ -354,6 +359,18 @@ impl Problem<'_> {
         for bend in self.elbow_bones.map(|bones| elbow_bend(bones.map(head), self.hip_bones.map(head))) {
             r.push(((-bend - ELBOW_HYPEREXTENSION_SIN).max(0.0) as f64) / ELBOW_LIMIT_SIGMA);
         }
+        // The booth's pose guide asks for the arms out to the sides. A frontal photo hardly shows an upper arm
+        // swung forwards or back, and the fit used that freedom to fix a small bone-length mismatch: measured,
+        // it swung dev guests' arms back until their hands were 10-23 cm behind where they were.
+        for bones in self.elbow_bones {
+            let swing = arm_swing([head(bones[0]), head(bones[1])], self.hip_bones.map(head));
+            r.push((swing / ARM_SWING_SIGMA_SIN) as f64);
+        }
+        // A relaxed arm's elbow rests a little flexed; the photo shows the flexion's sideways part only, so its
+        // depth part leans on this.
+        for bend in self.elbow_bones.map(|bones| elbow_bend(bones.map(head), self.hip_bones.map(head))) {
+            r.push(((bend - ELBOW_REST_FLEX_SIN) / ELBOW_FLEX_SIGMA_SIN) as f64);
+        }
         // Guests stand on both feet, flat: a leg swung towards the camera looks much like a straight one from the
         // front, so each foot's heel and toes are held on the floor, not just the body's lowest point (with only
         // its lowest point held, a fitted foot tipped its toes 4.5 cm up and met the mask's bottom 10 cm in front
@@ -374,6 +391,13 @@ pub fn elbow_bend([shoulder, elbow, wrist]: [Vec3; 3], [left_hip, right_hip]: [V
     let fore = (wrist - elbow).normalize_or_zero();
     let forward = (left_hip - right_hip).cross(Vec3::Y).normalize_or_zero();
     (fore - fore.dot(upper) * upper).dot(forward)
+}
+
+/// How far the upper arm swings towards the body's front, as the sine of the angle out of the body's coronal plane.
+pub fn arm_swing([shoulder, elbow]: [Vec3; 2], [left_hip, right_hip]: [Vec3; 2]) -> f32 {
+    let upper = (elbow - shoulder).normalize_or_zero();
+    let forward = (left_hip - right_hip).cross(Vec3::Y).normalize_or_zero();
+    upper.dot(forward)
 }
 
 /// For each torso pair both of whose keypoints were detected: the sensor's depth at each point moved
@@ -728,6 +752,26 @@ mod tests {
                     (bend - expected_sign * a.sin()).abs() < 1e-5,
                     "turn {turn_deg}, {angle_deg} degrees: bend {bend}"
                 );
+            }
+        }
+    }
+
+    /// The swing is the sine of the upper arm's angle out of the body's coronal plane: positive forwards,
+    /// negative back, 0 for an arm raised sideways at any angle, whichever way the body is turned.
+    #[test]
+    fn the_arm_swing_is_the_sine_of_the_upper_arms_angle_out_of_the_coronal_plane() {
+        for turn_deg in [0.0f32, 35.0, -120.0] {
+            let turn = Quat::from_rotation_y(turn_deg.to_radians());
+            let hips = [turn * Vec3::new(0.1, 1.0, 0.0), turn * Vec3::new(-0.1, 1.0, 0.0)];
+            let shoulder = turn * Vec3::new(0.2, 1.4, 0.0);
+            for (side_deg, swing_deg) in [(45.0f32, 0.0f32), (90.0, 0.0), (45.0, 15.0), (30.0, -25.0)] {
+                let (side, swing) = (side_deg.to_radians(), swing_deg.to_radians());
+                // Lowered `side` from horizontal in the coronal plane, then swung `swing` towards the front.
+                let coronal = Vec3::new(side.cos(), -side.sin(), 0.0);
+                let arm = coronal * swing.cos() + Vec3::Z * swing.sin();
+                let elbow = shoulder + 0.3 * (turn * arm);
+                let measured = arm_swing([shoulder, elbow], hips);
+                assert!((measured - swing.sin()).abs() < 1e-5, "turn {turn_deg}, {side_deg}/{swing_deg}: {measured}");
             }
         }
     }
