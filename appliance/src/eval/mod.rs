@@ -576,6 +576,11 @@ fn evaluate(
         let input_colour = score::colour_views(mesh, albedo, &input_view);
         s.scores.input_psnr_db = score::input_view_psnr(truth.mesh, &camera, &gt_input[0], &input_colour[0])?;
         if *method == "pipeline" {
+            // What the camera saw, the truth's albedo beside the pipeline's: where the input-view PSNR is lost.
+            save_png(
+                &dir.join("input_view.png"),
+                &LinearImage::hstack(&[gt_input[0].clone(), input_colour[0].clone()]),
+            )?;
             save_png(&dir.join("pipeline_closeups.png"), &LinearImage::hstack(&score::closeups(mesh, albedo)))?;
             save_png(&dir.join("gt_closeups.png"), &LinearImage::hstack(&score::closeups(truth.mesh, truth.albedo)))?;
         }
