@@ -69,15 +69,8 @@ pub fn reconstruct(models: &PersonModels, body: &BodyModel, input: &BodyPriorInp
     let mask = match input.clean_plate {
         Some(plate) if plate.dimensions() == (w, h) => {
             let difference = plate_difference_log_odds(input.photo, plate);
-            // The person is the more confident of two models: the segmentation model sees the whole photo at
-            // 256x256, the landmark model's mask a crop around the person, finer. Measured on a guest whose grey
-            // tights match the grey floor, the crop's mask found 900 of the 2400 shin pixels the whole-photo
-            // model lost, and it added under a dozen backdrop pixels on 24 other guests.
-            let mut segmentation = models.segment(input.photo)?;
-            let crop_mask = landmarks.segmentation_mask(w, h);
-            for (p, crop) in segmentation.values.iter_mut().zip(&crop_mask.values) {
-                *p = p.max(*crop);
-            }
+            let segmentation = models.segment(input.photo)?;
+            // The segmentation model sees the whole photo at 256x256.
             let seg = Segmentation { probability: &segmentation.values, cell_px: w.max(h) as f32 / 256.0 };
             PersonMask::fuse(w, h, Some(&difference), Some(&seg))
         }
