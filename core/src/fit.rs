@@ -356,19 +356,21 @@ impl Problem<'_> {
         // Elbows flex forwards only. Without this the fit chose either bend with equal ease and bent the
         // forearms of three dev guests up to 7 degrees backwards.
         let head = |b: usize| Vec3::from(world[b].translation);
-        for bend in self.elbow_bones.map(|bones| elbow_bend(bones.map(head), self.hip_bones.map(head))) {
+        let hips = self.hip_bones.map(head);
+        let bends = self.elbow_bones.map(|bones| elbow_bend(bones.map(head), hips));
+        for bend in bends {
             r.push(((-bend - ELBOW_HYPEREXTENSION_SIN).max(0.0) as f64) / ELBOW_LIMIT_SIGMA);
         }
         // The booth's pose guide asks for the arms out to the sides. A frontal photo hardly shows an upper arm
         // swung forwards or back, and the fit used that freedom to fix a small bone-length mismatch: measured,
         // it swung dev guests' arms back until their hands were 10-23 cm behind where they were.
         for bones in self.elbow_bones {
-            let swing = arm_swing([head(bones[0]), head(bones[1])], self.hip_bones.map(head));
+            let swing = arm_swing([head(bones[0]), head(bones[1])], hips);
             r.push((swing / ARM_SWING_SIGMA_SIN) as f64);
         }
         // A relaxed arm's elbow rests a little flexed; the photo shows the flexion's sideways part only, so its
         // depth part leans on this.
-        for bend in self.elbow_bones.map(|bones| elbow_bend(bones.map(head), self.hip_bones.map(head))) {
+        for bend in bends {
             r.push(((bend - ELBOW_REST_FLEX_SIN) / ELBOW_FLEX_SIGMA_SIN) as f64);
         }
         // Guests stand on both feet, flat: a leg swung towards the camera looks much like a straight one from the
@@ -386,18 +388,20 @@ impl Problem<'_> {
 /// How far the forearm bends towards the body's front, as the sine of the angle: the forearm's direction, less its
 /// part along the upper arm, along the body's forward direction (from the hips, left to right, and the vertical).
 /// `arm` is the shoulder, elbow and wrist; `hips` the left and right hip joints.
-pub fn elbow_bend([shoulder, elbow, wrist]: [Vec3; 3], [left_hip, right_hip]: [Vec3; 2]) -> f32 {
+pub fn elbow_bend([shoulder, elbow, wrist]: [Vec3; 3], hips: [Vec3; 2]) -> f32 {
     let upper = (elbow - shoulder).normalize_or_zero();
     let fore = (wrist - elbow).normalize_or_zero();
-    let forward = (left_hip - right_hip).cross(Vec3::Y).normalize_or_zero();
-    (fore - fore.dot(upper) * upper).dot(forward)
+    (fore - fore.dot(upper) * upper).dot(body_forward(hips))
 }
 
 /// How far the upper arm swings towards the body's front, as the sine of the angle out of the body's coronal plane.
-pub fn arm_swing([shoulder, elbow]: [Vec3; 2], [left_hip, right_hip]: [Vec3; 2]) -> f32 {
-    let upper = (elbow - shoulder).normalize_or_zero();
-    let forward = (left_hip - right_hip).cross(Vec3::Y).normalize_or_zero();
-    upper.dot(forward)
+pub fn arm_swing([shoulder, elbow]: [Vec3; 2], hips: [Vec3; 2]) -> f32 {
+    (elbow - shoulder).normalize_or_zero().dot(body_forward(hips))
+}
+
+/// The body's forward direction from its left and right hip joints and the vertical.
+fn body_forward([left_hip, right_hip]: [Vec3; 2]) -> Vec3 {
+    (left_hip - right_hip).cross(Vec3::Y).normalize_or_zero()
 }
 
 /// For each torso pair both of whose keypoints were detected: the sensor's depth at each point moved
