@@ -14,7 +14,8 @@ use std::process::ExitCode;
 const USAGE: &str = "usage:
   lifelike demo [--seed N] [--out DIR] [--camera webcam|oak] [--texture-size N] [--render-size N]
                 [--geometry booth|paper|ci|off]
-  lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--geometry booth|paper|ci|off]
+  lifelike reconstruct PHOTO --out AVATAR.glb [--texture-size N] [--profile booth|paper|ci]
+                [--geometry booth|paper|ci|off] [--texture booth|paper|ci|direct|off]
                 [--min-height M] [--max-height M] [--diffusion DIR [--parser DIR --vqa DIR]]
   lifelike check-bundle DIR...   verify and load model bundles (diffusion, parser, VQA) as a booth would
   lifelike eval [--set ci|dev] [--subject FILE.glb|sim:SEED[:GARMENT]]... [--profile booth|small] [--camera webcam|oak]
@@ -197,10 +198,12 @@ fn parse_photos(
     let mut options = ReconstructOptions {
         texture_size: 1024,
         geometry: lifelike_core::geometry::GeometryProfile::named("booth"),
+        texture: lifelike_core::texture::TextureProfile::named("booth"),
         intake: IntakeConfig::default(),
         format: lifelike_core::export::Format::Glb,
         guidance: GuidanceBundles::default(),
         backend: Default::default(),
+        show_progress: false,
     };
     let mut it = args.iter();
     while let Some(flag) = it.next() {

@@ -22,11 +22,14 @@ use lifelike_core::guidance::sds::{Sds, SdsConfig};
 use lifelike_core::person::PersonModels;
 use lifelike_core::person::pose::{self, PersonDetection, PoseLandmarks, Roi};
 use lifelike_core::pipeline::{StageOptions, reconstruct, reconstruct_guided};
+use lifelike_core::progress::Stage;
+use lifelike_core::texture::TextureProfile;
 use std::ffi::{OsStr, OsString};
 use std::io::Cursor;
 use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 /// The texture sizes the avatar can carry (square, pixels).
 pub const TEXTURE_SIZE_RANGE: RangeInclusive<u32> = 16..=8192;
@@ -67,6 +70,8 @@ pub struct ReconstructOptions {
     pub texture_size: u32,
     /// The geometry stage's profile (None: the body-prior avatar).
     pub geometry: Option<GeometryProfile>,
+    /// The texture stage's profile on the clothed surface (None: the body's projected texture).
+    pub texture: Option<TextureProfile>,
     pub intake: IntakeConfig,
     /// GLB, VRM 1.0 or both (the VRM beside `--out`, with the other extension).
     pub format: Format,
@@ -74,6 +79,8 @@ pub struct ReconstructOptions {
     pub guidance: GuidanceBundles,
     /// Where the geometry stage's steps run.
     pub backend: BackendChoice,
+    /// Each stage's progress on stderr (the command line: the paper profile runs for hours).
+    pub show_progress: bool,
 }
 
 /// Bundle folders (see `lifelike_core::guidance::bundle`): a diffusion model switches L_SDS on in the stages whose
@@ -303,10 +310,12 @@ pub fn run(photo: &Path, out: &Path, texture_size: u32, geometry: Option<&Geomet
         &ReconstructOptions {
             texture_size,
             geometry: geometry.cloned(),
+            texture: Some(TextureProfile::booth()),
             intake: IntakeConfig::default(),
             format: Format::Glb,
             guidance: GuidanceBundles::default(),
             backend: BackendChoice::Auto,
+            show_progress: false,
         },
     )
 }
@@ -446,7 +455,13 @@ pub fn avatar_from_photo(
             Some(Sds::new(diffusion, SdsConfig::paper(prompt)))
         }
     };
-    let stages = StageOptions { geometry: options.geometry.clone(), backend: options.backend, ..Default::default() };
+    let stages = StageOptions {
+        geometry: options.geometry.clone(),
+        texture: options.texture.clone(),
+        backend: options.backend,
+        progress: options.show_progress.then(progress_on_stderr),
+        ..Default::default()
+    };
     let result = match sds.as_mut() {
         Some(sds) => reconstruct_guided(models, body, &input, &stages, sds),
         None => reconstruct(models, body, &input, &stages),
@@ -501,6 +516,54 @@ pub fn avatar_from_photo(
         n => notes.push(format!("{n} other people were seen in the photo and left out")),
     }
     Ok(PhotoAvatar { result, input_image, height_m: height, notes })
+}
+
+/// How often a stage's progress is printed at most (a stage's start and end are always printed).
+const PROGRESS_INTERVAL: Duration = Duration::from_secs(20);
+
+/// A reporter printing `geometry stage: 23% after 4 min 10 s, about 14 min left` lines to stderr: on each
+/// stage's start and end and at most every [`PROGRESS_INTERVAL`] between. The time left is the rate since the
+/// stage's first report carried on (a stage may start at a setup share above 0).
+fn progress_on_stderr() -> Arc<dyn Fn(Stage, f32) + Send + Sync> {
+    struct Shown {
+        stage: Option<Stage>,
+        first: f32,
+        started: Instant,
+        printed: Instant,
+        done: bool,
+    }
+    let now = Instant::now();
+    let shown = Mutex::new(Shown { stage: None, first: 0.0, started: now, printed: now, done: false });
+    Arc::new(move |stage, fraction| {
+        let Ok(mut s) = shown.lock() else { return };
+        let now = Instant::now();
+        if s.stage != Some(stage) {
+            *s = Shown { stage: Some(stage), first: fraction, started: now, printed: now, done: false };
+        } else if s.done || (fraction < 1.0 && now - s.printed < PROGRESS_INTERVAL) {
+            return;
+        }
+        s.printed = now;
+        s.done = fraction >= 1.0;
+        let elapsed = (now - s.started).as_secs_f64();
+        let gained = (fraction - s.first) as f64;
+        let left = if gained > 0.0 && fraction < 1.0 {
+            format!(", about {} left", minutes_seconds(elapsed * (1.0 - fraction as f64) / gained))
+        } else {
+            String::new()
+        };
+        let name = match stage {
+            Stage::BodyFit => "body fit",
+            Stage::Geometry => "geometry stage",
+            Stage::Texture => "texture stage",
+        };
+        eprintln!("{name}: {:.1}% after {}{left}", 100.0 * fraction, minutes_seconds(elapsed));
+    })
+}
+
+/// `4 min 10 s`, `12 s`.
+fn minutes_seconds(seconds: f64) -> String {
+    let s = seconds.round() as u64;
+    if s < 60 { format!("{s} s") } else { format!("{} min {} s", s / 60, s % 60) }
 }
 
 /// Options a library caller may have filled in by hand get the command line's checks.
@@ -737,12 +800,16 @@ pub fn help() -> String {
 
   --out AVATAR.glb                where the avatar goes (not the photo itself; its folder must be writable)
   --texture-size N                avatar texture size, {}-{} pixels (default 1024)
-  --geometry booth|paper|ci|off   the geometry stage's profile (default booth; off: the fitted body)
+  --profile booth|paper|ci        both stages' profile (default booth; paper: the appendix's schedules, hours
+                                  on a CPU, with their progress on stderr)
+  --geometry booth|paper|ci|off   the geometry stage's profile (off: the fitted body, its projected texture)
+  --texture booth|paper|ci|direct|off   the texture stage's profile (direct: no Ψ_c, the de-lit photo and
+                                  its continuation baked as they are; off: the body's projected texture)
   --backend auto|cpu|wgpu         where the geometry stage's steps run (default auto: a hardware GPU, else cpu)
   --format glb|vrm|both           glTF binary (default), VRM 1.0, or both (the VRM beside --out, as .vrm)
   --min-height M, --max-height M  fitted heights accepted, metres, each within {}-{} (default {}-{})
   --diffusion DIR                 a diffusion model bundle: TeCH's score distillation in the stages that weight it
-                                  (--geometry paper; the texture stage)
+                                  (--geometry paper; the texture stage's booth, ci and paper)
   --parser DIR --vqa DIR          a human parser and a VQA bundle: TeCH's prompt for the person (default \"a sks person\")
 
 The photo: the whole person standing upright, head to feet, in it; at most {} MP (it is scaled to a long side
@@ -771,10 +838,12 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
     let mut options = ReconstructOptions {
         texture_size: 1024,
         geometry: GeometryProfile::named("booth"),
+        texture: TextureProfile::named("booth"),
         intake: IntakeConfig::default(),
         format: Format::Glb,
         guidance: GuidanceBundles::default(),
         backend: BackendChoice::Auto,
+        show_progress: true,
     };
     let mut it = args.iter();
     while let Some(arg) = it.next() {
@@ -814,6 +883,22 @@ pub fn parse_args(args: &[OsString]) -> Result<Invocation, String> {
                         GeometryProfile::named(name)
                             .ok_or_else(|| format!("--geometry {name}: expected booth, paper, ci or off"))?,
                     ),
+                }
+            }
+            Some(flag @ "--texture") => {
+                options.texture = match text_value(flag, it.next())? {
+                    "off" => None,
+                    name => Some(
+                        TextureProfile::named(name)
+                            .ok_or_else(|| format!("--texture {name}: expected booth, paper, ci, direct or off"))?,
+                    ),
+                }
+            }
+            Some(flag @ "--profile") => {
+                let name = text_value(flag, it.next())?;
+                match (GeometryProfile::named(name), TextureProfile::named(name)) {
+                    (Some(g), Some(t)) if name != "direct" => (options.geometry, options.texture) = (Some(g), Some(t)),
+                    _ => return Err(format!("--profile {name}: expected booth, paper or ci")),
                 }
             }
             Some(flag @ "--backend") => {

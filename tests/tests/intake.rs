@@ -64,10 +64,12 @@ fn options() -> ReconstructOptions {
     ReconstructOptions {
         texture_size: 256,
         geometry: None,
+        texture: Some(lifelike_core::texture::TextureProfile::booth()),
         intake: IntakeConfig::default(),
         format: lifelike_core::export::Format::Glb,
         guidance: Default::default(),
         backend: lifelike_core::geometry::backend::BackendChoice::Cpu,
+        show_progress: false,
     }
 }
 
@@ -400,6 +402,28 @@ fn arguments_outside_their_limits_are_refused_with_the_limits() {
         }
         other => panic!("{other:?}"),
     }
+    assert_eq!(
+        err(&["p.jpg", "--out", "a.glb", "--texture", "fast"]),
+        "--texture fast: expected booth, paper, ci, direct or off"
+    );
+    assert_eq!(
+        err(&["p.jpg", "--out", "a.glb", "--profile", "direct"]),
+        "--profile direct: expected booth, paper or ci"
+    );
+    // --profile names both stages' schedules; a later --geometry or --texture overrides one of them. The command
+    // line shows progress (the paper profile's hours), a library caller's options do not unless asked.
+    let profiles = |args: &[&str]| match parse_args(&os(&[&["p.jpg", "--out", "a.glb"], args].concat())) {
+        Ok(Invocation::Run { options, .. }) => {
+            assert!(options.show_progress);
+            (options.geometry.map(|g| g.name), options.texture.map(|t| t.name))
+        }
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(profiles(&[]), (Some("booth"), Some("booth")));
+    assert_eq!(profiles(&["--profile", "paper"]), (Some("paper"), Some("paper")));
+    assert_eq!(profiles(&["--profile", "paper", "--texture", "direct"]), (Some("paper"), Some("direct")));
+    assert_eq!(profiles(&["--texture", "off", "--geometry", "ci"]), (Some("ci"), None));
+    assert!(!options().show_progress);
     match parse_args(&os(&["--help"])) {
         Ok(Invocation::Help(text)) => {
             assert!(text.starts_with("lifelike reconstruct PHOTO --out AVATAR.glb"), "{text}");
