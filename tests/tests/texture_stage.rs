@@ -176,5 +176,18 @@ fn a_parts_garment_colours_keep_checks_and_stripes_and_fold_a_print_or_shading_i
     let checks: Vec<Vec3> = (0..2000).map(|i| shaded(if i % 2 == 0 { teal } else { grey })).collect();
     let palette = garment_palette(&checks);
     assert!(palette.len() == 2 && close(&palette, grey) && close(&palette, teal), "checks: {palette:?}");
+    // Red and green stripes with a 5% skin collar and a 5% dark armpit (sim-209's chest): the stripes' two colours,
+    // not their blend (a brown no pixel has, which then painted the back), the collar and the shadow folded in.
+    let (red, green) = (Vec3::new(0.40, 0.025, 0.024), Vec3::new(0.10, 0.12, 0.03));
+    let (skin, dark) = (Vec3::new(0.80, 0.62, 0.52), Vec3::splat(0.005));
+    let stripes: Vec<Vec3> = (0..2000)
+        .map(|i| match i % 20 {
+            0 => skin,
+            1 => dark,
+            _ => shaded(if (i / 20) % 2 == 0 { red } else { green }),
+        })
+        .collect();
+    let palette = garment_palette(&stripes);
+    assert!(palette.len() == 2 && close(&palette, red) && close(&palette, green), "stripes and a collar: {palette:?}");
     assert!(garment_palette(&[]).is_empty());
 }

@@ -519,7 +519,7 @@ pub fn reconstruct_texture(
         let pixel = (py as u32 * w + px as u32) as usize;
         let visible = raster.triangle[pixel] != NO_TRIANGLE && z <= raster.depth[pixel] + 0.01;
         if visible && n.dot((eye - p).normalize_or_zero()) > 0.3 && delit[pixel].is_some() {
-            let c = delight(input.photo.sample(xy / Vec2::new(w as f32, h as f32)), n);
+            let c = delight(sample_trusted(input.photo, &m_occ, xy).unwrap_or(input.photo.pixels[pixel]), n);
             part_sum[part].0 += c;
             part_sum[part].1 += 1;
             texel_state.push(Seen::Yes(c));
@@ -793,29 +793,45 @@ pub fn reconstruct_texture(
     Ok(TexturedSurface { atlas, albedo, report })
 }
 
-/// A part's garment colours: k-means in √RGB (closer to how different colours look than linear RGB) from the
-/// median and then the farthest colours, at most [`MAX_GARMENT_COLOURS`], each kept only with
-/// [`MIN_GARMENT_SHARE`] of the pixels. Empty for no pixels.
+/// A part's garment colours: k-means in √RGB (closer to how different colours look than linear RGB), started
+/// from the part's most frequent colours (the densest cells of a grid in √RGB, each at least
+/// [`GARMENT_COLOUR_SPLIT`] from the others, at most [`MAX_GARMENT_COLOURS`]), each kept only with
+/// [`MIN_GARMENT_SHARE`] of the pixels. Starting at the modes keeps a two-colour stripe two colours: a start at
+/// the median and the outliers farthest from it (a collar, a shadow) took both stripes into one cluster whose
+/// centre, their blend, is a colour no pixel has. Empty for no pixels.
 pub fn garment_palette(colours: &[Vec3]) -> Vec<Vec3> {
     if colours.is_empty() {
         return Vec::new();
     }
     let step = (colours.len() / 4096).max(1);
     let points: Vec<Vec3> = colours.iter().step_by(step).map(|c| c.max(Vec3::ZERO).powf(0.5)).collect();
-    let mut sorted = points.clone();
-    let mid = sorted.len() / 2;
-    let median = Vec3::from_array(std::array::from_fn(|c| {
-        sorted.select_nth_unstable_by(mid, |a, b| a[c].total_cmp(&b[c]));
-        sorted[mid][c]
-    }));
-    let mut centres = vec![median];
-    while centres.len() < MAX_GARMENT_COLOURS {
-        let gap = |p: &Vec3| centres.iter().map(|c| c.distance(*p)).fold(f32::INFINITY, f32::min);
-        let far = points.iter().max_by(|a, b| gap(a).total_cmp(&gap(b))).copied().expect("non-empty");
-        if gap(&far) < GARMENT_COLOUR_SPLIT {
-            break;
+    // Density: the points in a cell half the split wide and its 26 neighbours.
+    const CELL: f32 = GARMENT_COLOUR_SPLIT / 2.0;
+    let cell_of = |p: Vec3| (p / CELL).floor().as_ivec3().to_array();
+    let mut cells: std::collections::HashMap<[i32; 3], usize> = std::collections::HashMap::new();
+    for &p in &points {
+        *cells.entry(cell_of(p)).or_default() += 1;
+    }
+    let mut density: Vec<([i32; 3], usize)> = cells
+        .keys()
+        .map(|&[x, y, z]| {
+            let mut n = 0;
+            for d in 0..27 {
+                n += cells.get(&[x + d % 3 - 1, y + (d / 3) % 3 - 1, z + d / 9 - 1]).copied().unwrap_or(0);
+            }
+            ([x, y, z], n)
+        })
+        .collect();
+    density.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut centres: Vec<Vec3> = Vec::new();
+    for (cell, _) in density {
+        let c = (glam::IVec3::from_array(cell).as_vec3() + 0.5) * CELL;
+        if centres.iter().all(|m| m.distance(c) >= GARMENT_COLOUR_SPLIT) {
+            centres.push(c);
+            if centres.len() == MAX_GARMENT_COLOURS {
+                break;
+            }
         }
-        centres.push(far);
     }
     let nearest = |centres: &[Vec3], p: Vec3| {
         (0..centres.len()).min_by(|&a, &b| centres[a].distance(p).total_cmp(&centres[b].distance(p))).unwrap_or(0)
@@ -839,8 +855,48 @@ pub fn garment_palette(colours: &[Vec3]) -> Vec<Vec3> {
         .filter(|&k| counts[k] as f32 >= MIN_GARMENT_SHARE * points.len() as f32)
         .map(|k| centres[k])
         .collect();
-    let kept = if kept.is_empty() { vec![median] } else { kept };
-    kept.into_iter().map(|c| c * c).collect()
+    // Spread so thin that no colour has the share: the most frequent one.
+    let kept =
+        if kept.is_empty() { vec![centres[(0..centres.len()).max_by_key(|&k| counts[k]).unwrap_or(0)]] } else { kept };
+    // Each colour the mean of its own pixels only: the few of a dropped cluster (a collar, a shadow) that k-means
+    // gave it would tint it.
+    kept.iter()
+        .enumerate()
+        .map(|(k, &c)| {
+            let own: Vec<Vec3> = points
+                .iter()
+                .copied()
+                .filter(|&p| nearest(&kept, p) == k && p.distance(c) < GARMENT_COLOUR_SPLIT)
+                .collect();
+            let mean = if own.is_empty() { c } else { own.iter().sum::<Vec3>() / own.len() as f32 };
+            mean * mean
+        })
+        .collect()
+}
+
+/// The photo's bilinear colour at pixel coordinates `xy` over the trusted pixels only, their weights renormalised
+/// (None when none of the four is trusted): at the silhouette a plain bilinear sample mixes in the backdrop, and
+/// the rim of the avatar carried that blend.
+fn sample_trusted(photo: &LinearImage, trusted: &[bool], xy: Vec2) -> Option<Vec3> {
+    let (w, h) = (photo.width, photo.height);
+    let x = (xy.x - 0.5).clamp(0.0, (w - 1) as f32);
+    let y = (xy.y - 0.5).clamp(0.0, (h - 1) as f32);
+    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let (mut sum, mut weight) = (Vec3::ZERO, 0.0);
+    for (px, py, wgt) in [
+        (x0, y0, (1.0 - fx) * (1.0 - fy)),
+        ((x0 + 1).min(w - 1), y0, fx * (1.0 - fy)),
+        (x0, (y0 + 1).min(h - 1), (1.0 - fx) * fy),
+        ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1), fx * fy),
+    ] {
+        let i = (py * w + px) as usize;
+        if trusted[i] && wgt > 0.0 {
+            sum += photo.pixels[i] * wgt;
+            weight += wgt;
+        }
+    }
+    (weight > 0.0).then(|| sum / weight)
 }
 
 /// The palette colour nearest to `c` (√RGB), if the palette has any.
@@ -927,5 +983,31 @@ impl SurfaceRig {
             positions,
         };
         (mesh, surface_vertex)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rim_sample_leaves_the_backdrop_out() {
+        // A 2x2 photo: three person pixels and one backdrop pixel (not trusted).
+        let (person, backdrop) = (Vec3::new(0.6, 0.2, 0.1), Vec3::new(0.0, 0.0, 1.0));
+        let photo = LinearImage { width: 2, height: 2, pixels: vec![person, person, person, backdrop] };
+        let trusted = [true, true, true, false];
+        // Half way between all four pixel centres a plain bilinear sample is a quarter backdrop.
+        let centre = Vec2::new(1.0, 1.0);
+        assert!((photo.sample(centre / 2.0) - (0.75 * person + 0.25 * backdrop)).abs().max_element() < 1e-6);
+        assert!((sample_trusted(&photo, &trusted, centre).unwrap() - person).abs().max_element() < 1e-6);
+        // Where only the backdrop pixel weighs, there is nothing to sample; away from it, plain bilinear.
+        assert_eq!(sample_trusted(&photo, &trusted, Vec2::new(1.5, 1.5)), None);
+        let inside = Vec2::new(0.7, 0.9);
+        let plain = photo.sample(inside / 2.0);
+        let two = LinearImage { pixels: vec![person, backdrop, person, person], ..photo.clone() };
+        assert!((sample_trusted(&photo, &[true; 4], inside).unwrap() - plain).abs().max_element() < 1e-6);
+        assert!(
+            (sample_trusted(&two, &[true, false, true, true], Vec2::new(0.5, 0.5)).unwrap() - person).length() < 1e-6
+        );
     }
 }
