@@ -14,6 +14,7 @@ use crate::person::PersonModels;
 use crate::progress::{Progress, Stage, report};
 use crate::texture::stage::{Lighting, SurfaceRig, TextureReport};
 use crate::texture::{TextureInput, TextureProfile, reconstruct_texture};
+use glam::Vec3;
 use std::time::{Duration, Instant};
 
 /// Which avatar a reconstruction wrote.
@@ -148,6 +149,7 @@ pub fn reconstruct_guided(
             &mut rigged,
             texture,
             options.lighting,
+            profile.face_from_body.then_some(prior.fit.posed_vertices.as_slice()),
             guidance,
             progress,
         )?;
@@ -182,8 +184,9 @@ pub fn texture_clothed(
     rigged: &mut extract::ClothedAvatar,
     profile: &TextureProfile,
     lighting: Lighting,
+    fitted_face: Option<&[Vec3]>,
 ) -> Result<TextureReport> {
-    texture_clothed_reporting(body, input, mask, clothed, rigged, profile, lighting, &mut NoGuidance, None)
+    texture_clothed_reporting(body, input, mask, clothed, rigged, profile, lighting, fitted_face, &mut NoGuidance, None)
 }
 
 /// [`texture_clothed`] with a guidance for L_SDS on the texture stage's sampled views, telling `progress` how
@@ -197,6 +200,7 @@ pub fn texture_clothed_reporting(
     rigged: &mut extract::ClothedAvatar,
     profile: &TextureProfile,
     lighting: Lighting,
+    fitted_face: Option<&[Vec3]>,
     guidance: &mut dyn Guidance,
     progress: Option<Progress>,
 ) -> Result<TextureReport> {
@@ -204,6 +208,10 @@ pub fn texture_clothed_reporting(
     let part = rig.dominant_part();
     let face_of_body = crate::geometry::prior::face_weights(body);
     let face: Vec<f32> = rig.source.iter().map(|&v| face_of_body.get(v as usize).copied().unwrap_or(0.0)).collect();
+    let face_normals: Option<Vec<Vec3>> = fitted_face.map(|posed| {
+        let body_normals = crate::mesh::vertex_normals(posed, &body.triangles);
+        rig.source.iter().map(|&v| body_normals.get(v as usize).copied().unwrap_or(Vec3::ZERO)).collect()
+    });
     let photo = LinearImage::from_srgb8(input.photo);
     let texture_input = TextureInput {
         body,
@@ -212,6 +220,7 @@ pub fn texture_clothed_reporting(
         triangles: &clothed.triangles,
         part: &part,
         face: &face,
+        face_normals: face_normals.as_deref(),
         camera: input.camera,
         photo: &photo,
         mask,

@@ -45,6 +45,7 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
             triangles: &mesh.triangles,
             part: &part,
             face: &face,
+            face_normals: None,
             camera,
             photo: &photo,
             mask: &mask,

@@ -516,6 +516,7 @@ fn evaluate(
                 &mut rigged,
                 profile,
                 Lighting::AsIs,
+                options.geometry.as_ref().filter(|g| g.face_from_body).map(|_| prior.fit.posed_vertices.as_slice()),
             )
             .map_err(|e| format!("{label}: texture stage without de-lighting: {e}"))?;
             let mut posed = rigged.avatar.mesh.clone();

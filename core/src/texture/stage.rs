@@ -246,6 +246,10 @@ pub struct TextureInput<'a> {
     /// How much of each vertex is face (0..1, [`crate::geometry::prior::face_weights`] of its body vertex): the
     /// unseen side of a nose or an eye socket is skin, not the hair the rest of the unseen head takes.
     pub face: &'a [f32],
+    /// Per vertex, the fitted body's normal (as posed) at the body vertex it comes from, where the stage took the
+    /// face from the fitted body: de-lighting reads these on the face (blended by `face`) instead of the
+    /// surface's smoothed normals, whose smoothing flattens the nose, lips and eye sockets that shade the photo.
+    pub face_normals: Option<&'a [Vec3]>,
     pub camera: Camera,
     /// The photo, linear RGB, and the person mask.
     pub photo: &'a LinearImage,
@@ -423,7 +427,12 @@ pub fn reconstruct_texture(
     let t = Instant::now();
     let raster = rasterize(camera, posed, triangles);
     let m_occ = occlusion_mask_of(&raster, camera, posed, triangles, input.mask);
-    let normals = crate::mesh::smoothed_vertex_normals(posed, triangles, 10);
+    let mut normals = crate::mesh::smoothed_vertex_normals(posed, triangles, 10);
+    if let Some(face_normals) = input.face_normals.filter(|n| n.len() == normals.len()) {
+        for ((n, &f), &body) in normals.iter_mut().zip(input.face).zip(face_normals) {
+            *n = n.lerp(body, f).normalize_or(*n);
+        }
+    }
     // A per-vertex value at barycentrics `b` of triangle `tri`.
     let at = |values: &[Vec3], tri: u32, b: [f32; 3]| -> Vec3 {
         (0..3).map(|k| b[k] * values[triangles[tri as usize][k] as usize]).sum()
