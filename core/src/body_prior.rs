@@ -66,19 +66,30 @@ pub fn reconstruct(models: &PersonModels, body: &BodyModel, input: &BodyPriorInp
     // difference cannot; without one, the landmark model's mask (read from a crop around the person, so finer)
     // is the only evidence.
     let t = Instant::now();
-    let mask = match input.clean_plate {
+    // With a plate two masks: the fit's reads the whole-photo segmentation; the stages' the more confident of it
+    // and the landmark model's crop mask, finer (on a guest whose grey tights match the grey floor the crop's mask
+    // finds 900 of the 2400 shin pixels the whole-photo model loses, and it adds under a dozen backdrop pixels on
+    // 24 other guests). The fit does not take the finer one: its turn about the vertical is fragile, and with it
+    // a ci guest's fit turned 13 degrees the wrong way (the fit is chaotic to small changes of its mask).
+    let (fit_mask, mask) = match input.clean_plate {
         Some(plate) if plate.dimensions() == (w, h) => {
             let difference = plate_difference_log_odds(input.photo, plate);
             let segmentation = models.segment(input.photo)?;
             // The segmentation model sees the whole photo at 256x256.
-            let seg = Segmentation { probability: &segmentation.values, cell_px: w.max(h) as f32 / 256.0 };
-            PersonMask::fuse(w, h, Some(&difference), Some(&seg))
+            let cell_px = w.max(h) as f32 / 256.0;
+            let seg = Segmentation { probability: &segmentation.values, cell_px };
+            let fit_mask = PersonMask::fuse(w, h, Some(&difference), Some(&seg));
+            let crop_mask = landmarks.segmentation_mask(w, h);
+            let either: Vec<f32> = segmentation.values.iter().zip(&crop_mask.values).map(|(a, b)| a.max(*b)).collect();
+            let seg = Segmentation { probability: &either, cell_px };
+            (fit_mask, PersonMask::fuse(w, h, Some(&difference), Some(&seg)))
         }
         Some(plate) => return Err(Error::Invalid(format!("clean plate is {:?}, photo {w}x{h}", plate.dimensions()))),
         None => {
             let crop_mask = landmarks.segmentation_mask(w, h);
             let seg = Segmentation { probability: &crop_mask.values, cell_px: landmarks.roi.size / 256.0 };
-            PersonMask::fuse(w, h, None, Some(&seg))
+            let mask = PersonMask::fuse(w, h, None, Some(&seg));
+            (mask.clone(), mask)
         }
     };
     timings.push(("person mask", t.elapsed()));
@@ -88,13 +99,14 @@ pub fn reconstruct(models: &PersonModels, body: &BodyModel, input: &BodyPriorInp
 
     let t = Instant::now();
     let keypoints = keypoints_from_landmarks(body, &landmarks);
-    let obs = FitObservation { camera: input.camera, keypoints, mask: &mask, depth: input.depth };
+    let obs = FitObservation { camera: input.camera, keypoints, mask: &fit_mask, depth: input.depth };
     let fit = fit_body(body, &obs, &FitOptions::default())?;
     timings.push(("body fit", t.elapsed()));
 
     let t = Instant::now();
     let photo = LinearImage::from_srgb8(input.photo);
-    let texture = project_photo(body, &fit.posed_vertices, &input.camera, &photo, &mask, input.texture_size);
+    // The body prior's texture from the fit's mask: the baseline as it was.
+    let texture = project_photo(body, &fit.posed_vertices, &input.camera, &photo, &fit_mask, input.texture_size);
     timings.push(("texture projection", t.elapsed()));
 
     let t = Instant::now();
