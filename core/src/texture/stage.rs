@@ -35,6 +35,11 @@ const GARMENT_COLOUR_SPLIT: f32 = 0.12;
 const MIN_GARMENT_SHARE: f32 = 0.15;
 /// The unseen head above this fraction of the seen head's height (jaw to crown) is hair.
 const HAIR_FROM: f32 = 0.2;
+/// De-lit face skin may be this much brighter than the face's median skin: skin's own albedo varies by 10-15%
+/// over a face (cheeks, nose, forehead); on the dev guests 1.1-1.3 all remove the de-lighting's rings.
+const FACE_HIGHLIGHT: f32 = 1.2;
+/// Chromaticity distance within which a face pixel counts as skin (skin against an eye's white: about 0.15).
+const SKIN_CHROMATICITY: f32 = 0.05;
 
 /// The booth's light as the camera saw the guest: shading = ambient + diffuse · max(0, n · direction).
 /// The simulator knows its own; a real booth measures it once (see README, "Calibrating the light").
@@ -469,12 +474,47 @@ pub fn reconstruct_texture(
         Some(light) => light.delight(c, n),
         None => c,
     };
+    // The face's skin, from its de-lit pixels: the median luminance and the photo's median chromaticity (de-lighting
+    // divides by one shading per pixel, so it keeps the photo's chromaticity).
+    let skin = light.and_then(|_| {
+        let face: Vec<usize> =
+            trusted.iter().copied().filter(|&i| is_face(raster.triangle[i], raster.barycentric[i])).collect();
+        if face.len() < 100 {
+            return None;
+        }
+        let mut brightness: Vec<f32> = face
+            .iter()
+            .map(|&i| luminance(delight(input.photo.pixels[i], normal_at(raster.triangle[i], raster.barycentric[i]))))
+            .collect();
+        let mid = brightness.len() / 2;
+        let brightness = *brightness.select_nth_unstable_by(mid, f32::total_cmp).1;
+        let mut chroma: Vec<Vec3> = face.iter().map(|&i| chromaticity(input.photo.pixels[i])).collect();
+        let chroma = Vec3::from_array(std::array::from_fn(|k| {
+            chroma.select_nth_unstable_by(mid, |a, b| a[k].total_cmp(&b[k])).1[k]
+        }));
+        Some((brightness, chroma))
+    });
+    // Skin on the face brighter than the face's own skin by more than FACE_HIGHLIGHT is not albedo: where the
+    // surface's face turns from the light more than the guest's, de-lighting over-brightens (the rings round the
+    // eyes and the nose), and a sheen is no albedo either. Such a pixel keeps the photo's chromaticity at that
+    // brightness (not the de-lit colour scaled down: clamped at 1 in red first, it would come out bluish). Only
+    // skin-coloured pixels: the eyes' whites, a chromaticity farther from skin's, stay.
+    let delight_face = |observed: Vec3, n: Vec3| -> Vec3 {
+        match (skin, light) {
+            (Some(skin), Some(light)) => {
+                limit_skin_highlight(observed, light.shading(n), skin).unwrap_or_else(|| delight(observed, n))
+            }
+            _ => delight(observed, n),
+        }
+    };
     let mut delit = vec![None; (w * h) as usize];
     let mut pixel_part = vec![usize::MAX; (w * h) as usize];
     let (mut obs_points, mut obs_colours, mut obs_surface) = (Vec::new(), Vec::new(), Vec::new());
     for &i in &trusted {
         let (tri, b) = (raster.triangle[i], raster.barycentric[i]);
-        let c = delight(input.photo.pixels[i], normal_at(tri, b));
+        let observed = input.photo.pixels[i];
+        let n = normal_at(tri, b);
+        let c = if is_face(tri, b) { delight_face(observed, n) } else { delight(observed, n) };
         delit[i] = Some(c);
         pixel_part[i] = part_of(tri, b);
         obs_points.push(at(bind, tri, b));
@@ -528,7 +568,8 @@ pub fn reconstruct_texture(
         let pixel = (py as u32 * w + px as u32) as usize;
         let visible = raster.triangle[pixel] != NO_TRIANGLE && z <= raster.depth[pixel] + 0.01;
         if visible && n.dot((eye - p).normalize_or_zero()) > 0.3 && delit[pixel].is_some() {
-            let c = delight(sample_trusted(input.photo, &m_occ, xy).unwrap_or(input.photo.pixels[pixel]), n);
+            let observed = sample_trusted(input.photo, &m_occ, xy).unwrap_or(input.photo.pixels[pixel]);
+            let c = if is_face(tri, b) { delight_face(observed, n) } else { delight(observed, n) };
             part_sum[part].0 += c;
             part_sum[part].1 += 1;
             texel_state.push(Seen::Yes(c));
@@ -908,6 +949,25 @@ fn sample_trusted(photo: &LinearImage, trusted: &[bool], xy: Vec2) -> Option<Vec
     (weight > 0.0).then(|| sum / weight)
 }
 
+/// The de-lit colour of a face pixel `observed` under `shading` when it is skin (its chromaticity within
+/// [`SKIN_CHROMATICITY`] of the face's `skin.1`) brighter than [`FACE_HIGHLIGHT`] times the face's median skin
+/// luminance `skin.0`: the photo's chromaticity at that brightness. None otherwise (de-light it as any pixel).
+pub fn limit_skin_highlight(observed: Vec3, shading: f32, skin: (f32, Vec3)) -> Option<Vec3> {
+    let (brightness, chroma) = skin;
+    let limit = FACE_HIGHLIGHT * brightness;
+    (luminance(observed) / shading.max(0.05) > limit && chromaticity(observed).distance(chroma) < SKIN_CHROMATICITY)
+        .then(|| (observed * (limit / luminance(observed).max(1e-6))).clamp(Vec3::ZERO, Vec3::ONE))
+}
+
+fn luminance(c: Vec3) -> f32 {
+    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
+/// The colour's share of each channel (r, g, b summing to 1): what a change of brightness keeps.
+fn chromaticity(c: Vec3) -> Vec3 {
+    c.max(Vec3::ZERO) / c.max(Vec3::ZERO).element_sum().max(1e-6)
+}
+
 /// The palette colour nearest to `c` (√RGB), if the palette has any.
 fn nearest_colour(palette: &[Vec3], c: Vec3) -> Option<Vec3> {
     let p = c.max(Vec3::ZERO).powf(0.5);
@@ -1018,5 +1078,22 @@ mod tests {
         assert!(
             (sample_trusted(&two, &[true, false, true, true], Vec2::new(0.5, 0.5)).unwrap() - person).length() < 1e-6
         );
+    }
+
+    #[test]
+    fn over_bright_skin_on_the_face_keeps_its_colour_at_the_skins_brightness_and_an_eyes_white_stays() {
+        let albedo = Vec3::new(0.60, 0.40, 0.30);
+        let skin = (luminance(albedo), chromaticity(albedo));
+        // Lit at 0.8 but de-lit with a shading of 0.3 (the surface turned from the light): 2.7 times too bright,
+        // clamped in red. The limit gives the albedo's chromaticity at 1.2 times its luminance.
+        let observed = albedo * 0.8;
+        let limited = limit_skin_highlight(observed, 0.3, skin).expect("over-bright skin is limited");
+        assert!((luminance(limited) - FACE_HIGHLIGHT * skin.0).abs() < 1e-5, "{limited}");
+        assert!(chromaticity(limited).distance(skin.1) < 1e-5, "{limited}");
+        assert!((limited - FACE_HIGHLIGHT * albedo).abs().max_element() < 1e-5);
+        // De-lit with the right shading (within the limit), the pixel is de-lit as any other.
+        assert_eq!(limit_skin_highlight(observed, 0.8, skin), None);
+        // An eye's white under the same wrong shading is not skin: it stays as de-lighting makes it.
+        assert_eq!(limit_skin_highlight(Vec3::splat(0.6), 0.3, skin), None);
     }
 }
