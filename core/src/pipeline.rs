@@ -176,6 +176,7 @@ pub fn reconstruct_guided(
 
 /// Runs the texture stage on a rigged clothed surface and gives the avatar its atlas and albedo (also on an
 /// avatar that already has them: the rig is read back through `surface_vertex`).
+#[allow(clippy::too_many_arguments)]
 pub fn texture_clothed(
     body: &BodyModel,
     input: &BodyPriorInput,
