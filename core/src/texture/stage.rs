@@ -84,7 +84,6 @@ pub fn estimate_light(samples: &[(Vec3, Vec3, usize)]) -> Option<BoothLight> {
         return None;
     }
     let parts = samples.iter().map(|s| s.2).max()? + 1;
-    let luminance = |c: Vec3| 0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z;
     let step = (samples.len() / 20_000).max(1);
     let data: Vec<(Vec3, f32, usize)> = samples.iter().step_by(step).map(|&(c, n, p)| (n, luminance(c), p)).collect();
     let directions = 600;
@@ -474,6 +473,18 @@ pub fn reconstruct_texture(
         Some(light) => light.delight(c, n),
         None => c,
     };
+    // Per channel (a mean would mix in the outliers).
+    let median = |mut colours: Vec<Vec3>| -> Option<Vec3> {
+        if colours.is_empty() {
+            return None;
+        }
+        let mid = colours.len() / 2;
+        let mut channel = |c: usize| {
+            colours.select_nth_unstable_by(mid, |a, b| a[c].total_cmp(&b[c]));
+            colours[mid][c]
+        };
+        Some(Vec3::new(channel(0), channel(1), channel(2)))
+    };
     // The face's skin, from its de-lit pixels: the median luminance and the photo's median chromaticity (de-lighting
     // divides by one shading per pixel, so it keeps the photo's chromaticity).
     let skin = light.and_then(|_| {
@@ -488,10 +499,7 @@ pub fn reconstruct_texture(
             .collect();
         let mid = brightness.len() / 2;
         let brightness = *brightness.select_nth_unstable_by(mid, f32::total_cmp).1;
-        let mut chroma: Vec<Vec3> = face.iter().map(|&i| chromaticity(input.photo.pixels[i])).collect();
-        let chroma = Vec3::from_array(std::array::from_fn(|k| {
-            chroma.select_nth_unstable_by(mid, |a, b| a[k].total_cmp(&b[k])).1[k]
-        }));
+        let chroma = median(face.iter().map(|&i| chromaticity(input.photo.pixels[i])).collect())?;
         Some((brightness, chroma))
     });
     // Skin on the face brighter than the face's own skin by more than FACE_HIGHLIGHT is not albedo: where the
@@ -523,17 +531,6 @@ pub fn reconstruct_texture(
     }
     report.recon_pixels = obs_points.len();
 
-    let median = |mut colours: Vec<Vec3>| -> Option<Vec3> {
-        if colours.is_empty() {
-            return None;
-        }
-        let mid = colours.len() / 2;
-        let mut channel = |c: usize| {
-            colours.select_nth_unstable_by(mid, |a, b| a[c].total_cmp(&b[c]));
-            colours[mid][c]
-        };
-        Some(Vec3::new(channel(0), channel(1), channel(2)))
-    };
     // Each part's garment colours: clusters of its trusted pixels' colours, the small ones (a print, a fold's
     // shading) folded into the big ones. An unseen texel takes the cluster of the part's pixel nearest to where it
     // projects: checks and stripes carry round, a chest print or a bust's shading does not.
