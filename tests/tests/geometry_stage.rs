@@ -169,7 +169,7 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
 }
 
 #[test]
-fn a_hanging_garment_is_found_under_skirts_and_dresses_with_its_hem_and_not_under_trousers() {
+fn a_hanging_garment_is_found_under_skirts_and_dresses_with_its_hem_and_depth_and_not_under_trousers() {
     // The prior's hanging garment stands in for two thickened legs only where the mask joins the legs below
     // the crotch. Its hem is the lowest joined row taken at the garment's front; the simulator's hem is the
     // skirt tube's lowest ring. Measured 1.7-2.7 cm low (the matte's segmentation, upsampled from its model's
@@ -201,6 +201,31 @@ fn a_hanging_garment_is_found_under_skirts_and_dresses_with_its_hem_and_not_unde
                 .filter(|&v| garment.signed_distance(r.prior.fit.posed_vertices[v]) < 0.0)
                 .collect::<Vec<_>>();
             assert!(!thighs_inside.is_empty() && thighs_inside.iter().all(|&v| prior.thickness[v] == 0.0));
+            // Its depth, which the camera does not see: the truth's extent away from the camera half-way down.
+            let y = 0.5 * (garment.top_height() + hem);
+            let away = garment.away();
+            let (lo, hi) = subject
+                .garments
+                .iter()
+                .flat_map(|g| g.positions.iter())
+                .filter(|p| (p.y - y).abs() < 0.015)
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.dot(away)), hi.max(p.dot(away))));
+            let (half_width, half_depth) = garment.half_extents_at(y).unwrap();
+            println!(
+                "seed {seed}: half-way down, depth {:.3} m, truth {:.3} m (width {:.3} m)",
+                2.0 * half_depth,
+                hi - lo,
+                2.0 * half_width
+            );
+            // Measured within 0.9 cm; before the garment hung from the pelvis's deepest points with its ease
+            // all round it read 4-11 cm shallow (the side views' lost pixels). Tolerance 3 cm: the measured
+            // miss, the ease's two mask rows (about 1 cm each here) and a centimetre more.
+            assert!(
+                (2.0 * half_depth - (hi - lo)).abs() <= 0.03,
+                "seed {seed}: depth {:.3} m, truth {:.3} m",
+                2.0 * half_depth,
+                hi - lo
+            );
         }
     }
 }

@@ -211,9 +211,10 @@ const MIN_HANGING_DROP: f32 = 0.10;
 
 /// A skirt, a dress or a long coat: where the person mask joins the legs below the crotch while the fitted legs
 /// leave a gap, the garment hangs from the hips round both legs, not round each. Its solid is stacked horizontal
-/// ellipses, one per image row from the crotch to the hem: the mask's width across, and in depth the hips' own
-/// depth grown by as much as the garment has flared sideways since the crotch (a hanging garment flares all
-/// round, and the camera sees only its sides). The centre stays under the hips: it hangs, it does not follow
+/// ellipses, one per image row from the crotch to the hem: the mask's width across, and in depth the pelvis's own
+/// (seat to belly) grown by the garment's ease at the crotch (the mask's width there less the body's) and by as much
+/// as it has flared sideways since (a hanging garment stands off and flares all round, and the camera sees only its
+/// sides). The centre stays under the hips: it hangs, it does not follow
 /// the legs.
 #[derive(Clone, Debug)]
 pub struct HangingGarment {
@@ -260,18 +261,27 @@ impl HangingGarment {
             0.5 * (hip_l.y + hip_r.y) - 0.25 * ((hip_l - knee_l).length() + (hip_r - knee_r).length()) * 0.5;
         let posed = &fit.posed_vertices[..body.body_vertex_count];
         let (mut near, mut far) = (f32::INFINITY, f32::NEG_INFINITY);
+        let (mut left_most, mut right_most) = (f32::INFINITY, f32::NEG_INFINITY);
         for (v, p) in posed.iter().enumerate() {
             let bone = &body.bones[body.dominant_bone(v)].name;
-            if (bone == "Hips" || bone.contains("UpLeg")) && (p.y - crotch_height).abs() < 0.04 {
+            if (bone == "Hips" || bone.contains("UpLeg")) && p.y > crotch_height - 0.04 {
+                // It hangs from the seat and the belly, the pelvis's deepest points, wherever they are above the
+                // crotch; the ease is what the mask adds to the body's own width at the crotch.
                 let d = p.dot(away);
                 near = near.min(d);
                 far = far.max(d);
+                if (p.y - crotch_height).abs() < 0.04 {
+                    let x = p.dot(across);
+                    left_most = left_most.min(x);
+                    right_most = right_most.max(x);
+                }
             }
         }
         if !near.is_finite() || far <= near {
             return None;
         }
         let (hip_centre_depth, hip_half_depth) = (0.5 * (near + far), 0.5 * (far - near));
+        let hip_half_width = 0.5 * (right_most - left_most);
 
         // Down the legs' midline, a point per few millimetres; each new image row it meets is one section.
         let along = |a: Vec3, b: Vec3, c: Vec3, y: f32| -> Vec3 {
@@ -329,9 +339,12 @@ impl HangingGarment {
         if drop < MIN_HANGING_DROP || (uncovered_rows as f32) < 0.5 * sections.len() as f32 {
             return None;
         }
+        // The garment stands off the hips all round by what the mask shows at their sides (its ease), and flares
+        // all round by what it has gained sideways since the crotch.
         let top_half_width = sections[0].half_width;
+        let ease = (top_half_width - hip_half_width).clamp(0.0, MAX_THICKNESS);
         for s in &mut sections {
-            s.half_depth = hip_half_depth + (s.half_width - top_half_width).max(0.0);
+            s.half_depth = hip_half_depth + ease + (s.half_width - top_half_width).max(0.0);
         }
         // The lowest row shows the hem's front, nearer the camera than the sides: seen from above the hem, taken
         // at the sides' depth it would read a few centimetres low.
@@ -346,9 +359,28 @@ impl HangingGarment {
         y <= self.sections[0].height && y >= self.hem
     }
 
+    /// World height of the garment's top cross-section (at the crotch).
+    pub fn top_height(&self) -> f32 {
+        self.sections[0].height
+    }
+
     /// World height of the hem.
     pub fn hem_height(&self) -> f32 {
         self.hem
+    }
+
+    /// The cross-section at height `y` (between the crotch and the hem): its half-extents across the image and away
+    /// from the camera, metres.
+    pub fn half_extents_at(&self, y: f32) -> Option<(f32, f32)> {
+        let k = self.sections.partition_point(|s| s.height > y);
+        self.covers_height(y)
+            .then(|| self.sections[k.min(self.sections.len() - 1)])
+            .map(|s| (s.half_width, s.half_depth))
+    }
+
+    /// The horizontal unit axis away from the camera the cross-sections' depth is measured along.
+    pub fn away(&self) -> Vec3 {
+        self.away
     }
 
     /// Approximate signed distance (metres) to the garment's solid: negative inside.
