@@ -553,3 +553,41 @@ fn a_few_steps_on_wgpu_agree_with_the_cpu() {
     // A tenth of a millimetre: 1/70 of the ci grid's cell, far below what the eval resolves.
     assert!(between < 0.1, "the two backends' surfaces are {between:.3} mm apart");
 }
+
+#[test]
+fn the_outer_skin_closes_the_mouth_and_eye_pockets_and_keeps_every_triangle_off_the_face() {
+    // The body's mesh runs on behind the lips into the mouth (and behind the eyes): as a surface it is closed, so
+    // that pocket is outside, and the prior's SDF dipped into it (the stage's mouth and chin sank in by 7 cm).
+    // Sampled on a 5 mm grid behind the face, the outer skin says inside at the pocket's points and wherever the
+    // full body does.
+    use lifelike_core::dmtet::sdf::MeshSdf;
+    use lifelike_core::geometry::prior::{face_weights, outer_skin_triangles};
+    let body = body();
+    let face = face_weights(body);
+    let outer = outer_skin_triangles(body, &face);
+    let off_face = |t: usize| body.triangles[t].iter().all(|&v| face[v as usize] == 0.0);
+    assert!((0..body.triangles.len()).filter(|&t| off_face(t)).all(|t| outer.binary_search(&t).is_ok()));
+    let skin: Vec<[u32; 3]> = outer.iter().map(|&t| body.triangles[t]).collect();
+    let full = MeshSdf::new(&body.template, &body.triangles).unwrap();
+    let outer = MeshSdf::new(&body.template, &skin).unwrap();
+    let nose = body.keypoints(&body.template)[0];
+    let mut points = Vec::new();
+    for x in -6..=6 {
+        for y in -16..=8 {
+            for z in 3..=20 {
+                points.push(nose + 0.005 * glam::Vec3::new(x as f32, y as f32, -z as f32));
+            }
+        }
+    }
+    let (a, b) = (full.signed_distances(&points), outer.signed_distances(&points));
+    let pocket = a.iter().zip(&b).filter(|(a, b)| **a > 0.0 && **b < 0.0).count();
+    let opened = a.iter().zip(&b).filter(|(a, b)| **a < 0.0 && **b > 0.0).count();
+    println!("{} points: pocket closed {pocket}, opened {opened}", points.len());
+    assert!(pocket > 100, "the full body's mouth pocket: {pocket} points");
+    assert_eq!(opened, 0);
+    // Inside the mouth, 3.5 cm under the nose tip and 4.5 cm behind it, and 6 cm behind the upper lip.
+    for p in [glam::Vec3::new(0.0, -0.035, -0.045), glam::Vec3::new(0.0, -0.025, -0.06)] {
+        let p = nose + p;
+        assert!(full.signed_distance(p) > 0.0 && outer.signed_distance(p) < 0.0, "at {p:?}");
+    }
+}

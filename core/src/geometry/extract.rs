@@ -18,7 +18,7 @@ use crate::dmtet::{Topology, decimate};
 use crate::error::{Error, Result};
 use crate::eval::surface::{Surface, SurfaceIndex};
 use crate::fit::FitResult;
-use crate::geometry::prior::HangingGarment;
+use crate::geometry::prior::{self, HangingGarment};
 use crate::image::LinearImage;
 use crate::mesh::{SkinnedMesh, vertex_normals};
 use crate::topology::EdgeTable;
@@ -150,17 +150,21 @@ pub fn face_from_body(
     posed_body: &[Vec3],
     face: &[f32],
 ) -> Result<usize> {
-    let surface = Surface::new("fitted body", posed_body, &body.triangles)?;
+    // The body's outer skin only: its mouth's inside (lips, teeth, tongue) lies a few millimetres behind the lips,
+    // nearer than their front to a surface vertex the grid left just inside them, and pulled onto it the mouth
+    // and chin sank in by a centimetre or two.
+    let outer: Vec<[u32; 3]> = prior::outer_skin_triangles(body, face).into_iter().map(|t| body.triangles[t]).collect();
+    let surface = Surface::new("fitted body", posed_body, &outer)?;
     let index = SurfaceIndex::build(&surface);
     // How much each surface vertex takes the body's face, from where it starts.
     let weight: Vec<f32> = positions
         .par_iter()
         .map(|&p| {
             let c = index.closest(p);
-            if c.distance >= FACE_FAR || c.triangle as usize >= body.triangles.len() {
+            if c.distance >= FACE_FAR || c.triangle as usize >= outer.len() {
                 return 0.0;
             }
-            let corners = body.triangles[c.triangle as usize].map(|v| v as usize);
+            let corners = outer[c.triangle as usize].map(|v| v as usize);
             let bary = barycentric(c.point, posed_body[corners[0]], posed_body[corners[1]], posed_body[corners[2]]);
             let on_face: f32 = (0..3).map(|i| bary[i] * face[corners[i]]).sum();
             on_face * ((FACE_FAR - c.distance) / (FACE_FAR - FACE_NEAR)).clamp(0.0, 1.0)

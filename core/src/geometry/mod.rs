@@ -41,6 +41,7 @@ use crate::topology::EdgeTable;
 use backend::{Backend, Psi};
 use glam::Vec3;
 use losses::{l_depth, l_lap, l_norm, l_sil, lambda_norm};
+use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
 /// How the SDF is written.
@@ -656,6 +657,14 @@ pub fn reconstruct_geometry_on(
     let prior_unit: Vec<Vec3> = prior.positions.iter().map(|&p| frame_unit.to_unit(p)).collect();
     let body_sdf = MeshSdf::new(&body_unit, &body.triangles)?;
     let prior_sdf = MeshSdf::new(&prior_unit, &body.triangles)?;
+    // The body's mouth is a pocket of outside 6 cm deep behind the lips (and the eye sockets behind the eyes):
+    // the prior's SDF dipped into it and the grid's surface sank in at the mouth and the chin, too far (7 cm) for
+    // the face restoration to pull it back. Points the outer skin alone calls inside fill those pockets
+    // (prior::outer_skin_triangles); elsewhere the closed body's SDF stands (the open skin's own, used throughout,
+    // left a void in one guest's chest).
+    let skin: Vec<[u32; 3]> =
+        prior::outer_skin_triangles(body, &prior::face_weights(body)).into_iter().map(|t| body.triangles[t]).collect();
+    let prior_skin_sdf = MeshSdf::new(&prior_unit, &skin)?;
     let gap = input
         .signals
         .gap_hull
@@ -664,6 +673,9 @@ pub fn reconstruct_geometry_on(
     // The prior's SDF (unit space): the thickened body united with the gap hull and the hanging garment.
     let prior_at = |points: &[Vec3]| -> Vec<f32> {
         let mut s = prior_sdf.signed_distances(points);
+        s.par_iter_mut().zip(points).filter(|(s, _)| **s > 0.0).for_each(|(s, &u)| {
+            *s = s.min(prior_skin_sdf.signed_distance(u));
+        });
         if let Some(g) = &gap {
             for (s, &u) in s.iter_mut().zip(points) {
                 *s = s.min(g.signed_distance(frame_unit.to_metres(u)) * frame_unit.scale);

@@ -14,7 +14,7 @@ use crate::camera::Camera;
 use crate::fit::FitResult;
 use crate::matte::PersonMask;
 use crate::mesh::vertex_normals;
-use crate::render::raster::{NO_TRIANGLE, rasterize_parallel};
+use crate::render::raster::{NO_TRIANGLE, rasterize, rasterize_parallel};
 use crate::topology::EdgeTable;
 use glam::{Vec2, Vec3};
 
@@ -193,6 +193,60 @@ pub fn throat_weights(body: &BodyModel) -> Vec<f32> {
     (0..n)
         .map(|v| if is_neck(v) { ((body.template[v].z - centre_z) / FACE_BLEND).clamp(0.0, 1.0) } else { 0.0 })
         .collect()
+}
+
+/// Directions the rest body's face is looked at from, to tell its outer skin from the mouth's inside: (yaw, pitch)
+/// in degrees, from the front round to each ear and from below the chin and above the brow.
+const FACE_VIEWS: [(f32, f32); 11] = [
+    (0.0, 0.0),
+    (-40.0, 0.0),
+    (40.0, 0.0),
+    (-80.0, 0.0),
+    (80.0, 0.0),
+    (0.0, -45.0),
+    (-45.0, -35.0),
+    (45.0, -35.0),
+    (0.0, -75.0),
+    (0.0, 40.0),
+    (0.0, 75.0),
+];
+/// Pixels across the head in those views: a face triangle is a few millimetres, a pixel about half of one.
+const FACE_VIEW_PIXELS: u32 = 768;
+
+/// The body's outer skin (indices into `body.triangles`): every triangle off the face, and those of the face seen
+/// from outside the rest body from some direction ([`FACE_VIEWS`]). That leaves out the mouth's inside behind the
+/// lips (and the eye sockets' behind the eyes): as part of the body's surface, the mouth is a pocket 6 cm deep that
+/// reads as outside, so the prior's SDF dipped into it and the grid's surface sank in at the mouth and the chin,
+/// too far (7 cm) for the face restoration to pull it back; and a surface vertex just inside the lips is nearer
+/// their inside than their front.
+pub fn outer_skin_triangles(body: &BodyModel, face: &[f32]) -> Vec<usize> {
+    let rest = &body.template;
+    let on_face = |t: &[u32; 3]| t.iter().any(|&v| face.get(v as usize).is_some_and(|&w| w > 0.0));
+    let face_vertices: Vec<Vec3> =
+        (0..face.len().min(body.body_vertex_count)).filter(|&v| face[v] > 0.0).map(|v| rest[v]).collect();
+    if face_vertices.is_empty() {
+        return (0..body.triangles.len()).collect();
+    }
+    let (lo, hi) = face_vertices
+        .iter()
+        .fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let (centre, radius) = (0.5 * (lo + hi), 0.5 * (hi - lo).length());
+    let mut seen = vec![false; body.triangles.len()];
+    for (yaw, pitch) in FACE_VIEWS {
+        let (yaw, pitch) = (yaw.to_radians(), pitch.to_radians());
+        // Rest body faces +z; the camera a metre out along the view direction.
+        let direction = Vec3::new(yaw.sin() * pitch.cos(), pitch.sin(), yaw.cos() * pitch.cos());
+        let up = if pitch.abs() > 1.2 { Vec3::Z } else { Vec3::Y };
+        let fov = 2.0 * (1.1 * radius).atan().to_degrees();
+        let camera = Camera::look_at(centre + direction, centre, up, FACE_VIEW_PIXELS, FACE_VIEW_PIXELS, fov);
+        let raster = rasterize(&camera, rest, &body.triangles);
+        for &t in &raster.triangle {
+            if t != NO_TRIANGLE {
+                seen[t as usize] = true;
+            }
+        }
+    }
+    (0..body.triangles.len()).filter(|&t| seen[t] || !on_face(&body.triangles[t])).collect()
 }
 
 /// The world point at pixel (u, v) and camera depth `depth`.
