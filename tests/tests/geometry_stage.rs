@@ -479,7 +479,15 @@ fn the_face_is_taken_from_the_fitted_body_and_what_stands_off_it_stays() {
     let mut restored = surface.clone();
     let moved = face_from_body(&mut restored, &body.triangles, body, rest, &face).unwrap();
     let index = lifelike_core::eval::SurfaceIndex::build(&Surface::new("body", rest, &body.triangles).unwrap());
-    let full: Vec<usize> = (0..n).filter(|&v| face[v] == 1.0 && !hooded(v) && rest[v].x < -0.01).collect();
+    // The face's outer skin: the restoration projects onto it only, so the mouth's inside (its vertices pushed
+    // into the mouth here, where no stage surface ever is) is not expected back on the body.
+    let outer = lifelike_core::geometry::prior::outer_skin_triangles(body, &face);
+    let mut inside_mouth = vec![false; n];
+    for t in (0..body.triangles.len()).filter(|t| outer.binary_search(t).is_err()) {
+        body.triangles[t].iter().for_each(|&v| inside_mouth[v as usize] = true);
+    }
+    let full: Vec<usize> =
+        (0..n).filter(|&v| face[v] == 1.0 && !hooded(v) && rest[v].x < -0.01 && !inside_mouth[v]).collect();
     assert!(full.len() > 200, "{} full-face vertices", full.len());
     let worst = full.iter().map(|&v| index.closest(restored[v]).distance).fold(0.0f32, f32::max);
     // Within a millimetre: the blend weight is read where a vertex starts, 2 cm out, where near the face's border
@@ -496,7 +504,13 @@ fn the_face_is_taken_from_the_fitted_body_and_what_stands_off_it_stays() {
             assert_eq!(restored[v], surface[v], "vertex {v} under the hood moved");
         }
     }
-    assert!(moved >= full.len() && moved < 3 * full.len(), "{moved} moved");
+    // At least the full face moved, and nothing without a face weight (the hood's side and the blend included).
+    let on_face = (0..n).filter(|&v| face[v] > 0.0).count();
+    assert!(
+        moved >= full.len() && moved <= on_face,
+        "{moved} moved: {} full-face vertices, {on_face} on the face",
+        full.len()
+    );
 }
 
 #[test]
