@@ -552,6 +552,16 @@ pub fn reconstruct_texture(
         /// Unseen; the de-lit photo colour of the same part in front of it, if any.
         No(Option<Vec3>),
     }
+    let bones = &input.body.bones;
+    let trunk = |b: usize| {
+        b < bones.len()
+            && matches!(bones[b].name.trim_start_matches("mixamorig:"), "Hips" | "Spine" | "Spine1" | "Spine2")
+    };
+    // The trunk's parts are one cloth front and back; a limb's parts end at joints where a sleeve, a glove or a
+    // shoe may end too (a forearm's back would take the hand's skin).
+    let joined = |a: usize, b: usize| {
+        a == b || (trunk(a) && trunk(b) && (bones[a].parent == Some(b) || bones[b].parent == Some(a)))
+    };
     let mut texel_state = Vec::with_capacity(texels.len());
     let mut part_sum = vec![(Vec3::ZERO, 0u32); input.body.bones.len()];
     for &(_, tri, b) in &texels {
@@ -576,26 +586,30 @@ pub fn reconstruct_texture(
             texel_state.push(Seen::No(None));
             continue;
         }
-        // The trusted pixel of the same part nearest to where this texel projects: the part's front right there, or
-        // beside whatever hides it (the torso's back behind an arm); its garment colour (the face: the pixel's own).
-        let mut best: Option<(i64, Vec3)> = None;
+        // The trusted pixel of the same part (or, on the trunk, a part joined to it) nearest to where this texel
+        // projects: the part's front right there, or beside whatever hides it (the torso's back behind an arm); its
+        // garment colour in its own part's palette (the face: the pixel's own). The trunk's joined parts count
+        // because its parts do not end at the same height front and back: at the waist the back's texels are the
+        // hips' where the front's pixels are the spine's, and the nearest hips pixel, the skirt below, painted a
+        // skirt-coloured band across the shirt's back.
+        let mut best: Option<(i64, Vec3, usize)> = None;
         for dy in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
             for dx in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
                 let (qx, qy) = (px + dx, py + dy);
                 let d2 = dx * dx + dy * dy;
-                if qx < 0 || qy < 0 || qx >= w as i64 || qy >= h as i64 || best.is_some_and(|(b, _)| b <= d2) {
+                if qx < 0 || qy < 0 || qx >= w as i64 || qy >= h as i64 || best.is_some_and(|(b, _, _)| b <= d2) {
                     continue;
                 }
                 let q = (qy as u32 * w + qx as u32) as usize;
                 if let Some(c) = delit[q]
-                    && pixel_part[q] == part
+                    && joined(part, pixel_part[q])
                 {
-                    best = Some((d2, c));
+                    best = Some((d2, c, pixel_part[q]));
                 }
             }
         }
         let face = is_face(tri, b);
-        texel_state.push(Seen::No(best.map(|(_, c)| if face { c } else { garment_colour(part, c) })));
+        texel_state.push(Seen::No(best.map(|(_, c, from)| if face { c } else { garment_colour(from, c) })));
     }
     let seen = texel_state.iter().filter(|s| matches!(s, Seen::Yes(_))).count();
     report.seen_fraction = seen as f32 / texels.len().max(1) as f32;
