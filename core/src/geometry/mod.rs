@@ -662,9 +662,18 @@ pub fn reconstruct_geometry_on(
     // the face restoration to pull it back. Points the outer skin alone calls inside fill those pockets
     // (prior::outer_skin_triangles); elsewhere the closed body's SDF stands (the open skin's own, used throughout,
     // left a void in one guest's chest).
-    let skin: Vec<[u32; 3]> =
-        prior::outer_skin_triangles(body, &prior::face_weights(body)).into_iter().map(|t| body.triangles[t]).collect();
+    let face = prior::face_weights(body);
+    let skin: Vec<[u32; 3]> = prior::outer_skin_triangles(body, &face).into_iter().map(|t| body.triangles[t]).collect();
     let prior_skin_sdf = MeshSdf::new(&prior_unit, &skin)?;
+    // The pockets lie among the face's own vertices (the mouth's and the eyes' insides carry face weight); only
+    // points in their box, a few centimetres grown, need the second SDF.
+    let (pocket_lo, pocket_hi) = prior_unit
+        .iter()
+        .zip(&face)
+        .filter(|(_, w)| **w > 0.0)
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(l, h), (p, _)| (l.min(*p), h.max(*p)));
+    let pocket_margin = Vec3::splat(0.02 * frame_unit.scale);
+    let (pocket_lo, pocket_hi) = (pocket_lo - pocket_margin, pocket_hi + pocket_margin);
     let gap = input
         .signals
         .gap_hull
@@ -673,7 +682,8 @@ pub fn reconstruct_geometry_on(
     // The prior's SDF (unit space): the thickened body united with the gap hull and the hanging garment.
     let prior_at = |points: &[Vec3]| -> Vec<f32> {
         let mut s = prior_sdf.signed_distances(points);
-        s.par_iter_mut().zip(points).filter(|(s, _)| **s > 0.0).for_each(|(s, &u)| {
+        let in_pockets_box = |u: Vec3| u.cmpge(pocket_lo).all() && u.cmple(pocket_hi).all();
+        s.par_iter_mut().zip(points).filter(|(s, u)| **s > 0.0 && in_pockets_box(**u)).for_each(|(s, &u)| {
             *s = s.min(prior_skin_sdf.signed_distance(u));
         });
         if let Some(g) = &gap {
