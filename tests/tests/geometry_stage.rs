@@ -477,11 +477,12 @@ fn the_face_is_taken_from_the_fitted_body_and_what_stands_off_it_stays() {
         })
         .collect();
     let mut restored = surface.clone();
-    let moved = face_from_body(&mut restored, &body.triangles, body, rest, &face).unwrap();
-    let index = lifelike_core::eval::SurfaceIndex::build(&Surface::new("body", rest, &body.triangles).unwrap());
     // The face's outer skin: the restoration projects onto it only, so the mouth's inside (its vertices pushed
     // into the mouth here, where no stage surface ever is) is not expected back on the body.
     let outer = lifelike_core::geometry::prior::outer_skin_triangles(body, &face);
+    let outer_skin: Vec<[u32; 3]> = outer.iter().map(|&t| body.triangles[t]).collect();
+    let moved = face_from_body(&mut restored, &body.triangles, rest, &outer_skin, &face).unwrap();
+    let index = lifelike_core::eval::SurfaceIndex::build(&Surface::new("body", rest, &body.triangles).unwrap());
     let mut inside_mouth = vec![false; n];
     for t in (0..body.triangles.len()).filter(|t| outer.binary_search(t).is_err()) {
         body.triangles[t].iter().for_each(|&v| inside_mouth[v as usize] = true);

@@ -931,9 +931,8 @@ pub fn reconstruct_geometry_on(
     let (mut positions, triangles) =
         extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles, profile.surface_smoothing)?;
     if profile.face_from_body {
-        let face = prior::face_weights(body);
         report.face_vertices =
-            extract::face_from_body(&mut positions, &triangles, body, &input.fit.posed_vertices[..nb], &face)?;
+            extract::face_from_body(&mut positions, &triangles, &input.fit.posed_vertices[..nb], &skin, &face)?;
     }
     report.triangles = triangles.len();
     report.timings.push(("extract", t.elapsed()));
