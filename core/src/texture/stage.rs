@@ -28,6 +28,10 @@ use std::time::{Duration, Instant};
 
 /// Pixels searched around an unseen texel's projection for a trusted pixel of its own part.
 const CONTINUE_RADIUS: i64 = 10;
+/// How squarely the surface must face the camera (the cosine of its normal with the view ray) for the photo to
+/// be read there (m_occ and the seen texels). Dev webcam 4-view PSNR: 0.5 18.77, 0.3 18.85, 0.15 18.88 dB (input
+/// view 26.22, 26.55, 26.64): a grazing photo sample, de-lit, is still nearer the truth than the continuation.
+const FACING_MIN: f32 = 0.15;
 /// Garment colour clusters per part: at most this many, a new one only this far (in √RGB) from the others, and
 /// a cluster with less than this share of the part's pixels folded into the nearest other.
 const MAX_GARMENT_COLOURS: usize = 3;
@@ -292,7 +296,7 @@ pub struct TexturedSurface {
 
 /// m_occ of L_recon: the input view's pixels that may pull on Ψ_c. A pixel counts when the surface covers it,
 /// the photo's mask has it at least 2 px inside the person (outline pixels mix in the backdrop), the surface
-/// there faces the camera (grazing views smear), and it is more than 2 px from an occlusion boundary of the
+/// there faces the camera (not grazing: [`FACING_MIN`]), and it is more than 2 px from an occlusion boundary of the
 /// surface — where a small misalignment of the geometry paints one part with another's colour (the paper's
 /// "self-occluded areas").
 pub fn occlusion_mask(camera: &Camera, posed: &[Vec3], triangles: &[[u32; 3]], mask: &PersonMask) -> Vec<bool> {
@@ -343,7 +347,7 @@ fn occlusion_mask_of(
                 return false;
             }
             let (n, c) = face_normal(t);
-            n.dot((eye - c).normalize_or_zero()) > 0.3
+            n.dot((eye - c).normalize_or_zero()) > FACING_MIN
         })
         .collect()
 }
@@ -574,7 +578,7 @@ pub fn reconstruct_texture(
         }
         let pixel = (py as u32 * w + px as u32) as usize;
         let visible = raster.triangle[pixel] != NO_TRIANGLE && z <= raster.depth[pixel] + 0.01;
-        if visible && n.dot((eye - p).normalize_or_zero()) > 0.3 && delit[pixel].is_some() {
+        if visible && n.dot((eye - p).normalize_or_zero()) > FACING_MIN && delit[pixel].is_some() {
             let observed = sample_trusted(input.photo, &m_occ, xy).unwrap_or(input.photo.pixels[pixel]);
             let c = if is_face(tri, b) { delight_face(observed, n) } else { delight(observed, n) };
             part_sum[part].0 += c;
