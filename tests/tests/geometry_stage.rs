@@ -169,17 +169,27 @@ fn a_skirt_the_body_cannot_explain_is_recovered_as_one_closed_surface_and_rigged
 }
 
 #[test]
-fn a_hanging_garment_is_found_under_skirts_and_dresses_with_its_hem_and_depth_and_not_under_trousers() {
+fn a_hanging_garment_is_found_under_skirts_dresses_and_coats_with_its_hem_and_depth_and_not_under_trousers() {
     // The prior's hanging garment stands in for two thickened legs only where the mask joins the legs below
     // the crotch. Its hem is the lowest joined row taken at the garment's front; the simulator's hem is the
     // skirt tube's lowest ring. Measured 1.7-2.7 cm low (the matte's segmentation, upsampled from its model's
     // input, joins the legs for two or three rows under the hem; at 640x360 a row is about 0.8 cm at the guest).
     // Tolerance 4 cm: that bias and one more row each side.
+    // Seeds 110-111's coats end 6 cm below the crotch with no step out from the legs (their hems hug the thighs):
+    // nothing hangs there to find. Seeds 115-116's loose trousers join the mask 13-15 cm below the crotch, as a
+    // skirt's does; their outline has no hem step.
     for (seed, wardrobe, hangs) in [
         (102, Wardrobe::Skirt, true),
         (103, Wardrobe::Dress, true),
         (311, Wardrobe::Skirt, true),
+        (107, Wardrobe::Coat, true),
+        (112, Wardrobe::Coat, true),
+        (114, Wardrobe::Coat, true),
+        (110, Wardrobe::Coat, false),
         (104, Wardrobe::LooseTrousers, false),
+        (115, Wardrobe::LooseTrousers, false),
+        (116, Wardrobe::LooseTrousers, false),
+        (117, Wardrobe::LooseTrousers, false),
         (105, Wardrobe::Fitted, false),
     ] {
         let mut b = booth(seed, wardrobe);
@@ -193,7 +203,11 @@ fn a_hanging_garment_is_found_under_skirts_and_dresses_with_its_hem_and_depth_an
         println!("seed {seed} {}: hem found {found:?}, truth {truth_hem:.3}", wardrobe.name());
         assert_eq!(found.is_some(), hangs, "seed {seed} {}: hanging garment {found:?}", wardrobe.name());
         if let Some(hem) = found {
-            assert!((hem - truth_hem).abs() <= 0.04, "seed {seed}: hem at {hem:.3} m, truth {truth_hem:.3} m");
+            // A coat is open in front: the lowest joined row at the legs' midline is its back panel's hem, which
+            // from a camera above the hem reads high taken at the front's depth, by the coat's depth (0.43 m)
+            // times the camera's downward slope there (about 0.1): measured 3.0-4.7 cm high.
+            let hem_tolerance = if wardrobe == Wardrobe::Coat { 0.06 } else { 0.04 };
+            assert!((hem - truth_hem).abs() <= hem_tolerance, "seed {seed}: hem at {hem:.3} m, truth {truth_hem:.3} m");
             // The legs under it are skin: the garment's solid, not the legs, carries the thickness.
             let garment = prior.hanging.as_ref().unwrap();
             let thighs_inside = (0..body().body_vertex_count)
@@ -477,11 +491,12 @@ fn the_face_is_taken_from_the_fitted_body_and_what_stands_off_it_stays() {
         })
         .collect();
     let mut restored = surface.clone();
-    let moved = face_from_body(&mut restored, &body.triangles, body, rest, &face).unwrap();
-    let index = lifelike_core::eval::SurfaceIndex::build(&Surface::new("body", rest, &body.triangles).unwrap());
     // The face's outer skin: the restoration projects onto it only, so the mouth's inside (its vertices pushed
     // into the mouth here, where no stage surface ever is) is not expected back on the body.
     let outer = lifelike_core::geometry::prior::outer_skin_triangles(body, &face);
+    let outer_skin: Vec<[u32; 3]> = outer.iter().map(|&t| body.triangles[t]).collect();
+    let moved = face_from_body(&mut restored, &body.triangles, rest, &outer_skin, &face).unwrap();
+    let index = lifelike_core::eval::SurfaceIndex::build(&Surface::new("body", rest, &body.triangles).unwrap());
     let mut inside_mouth = vec![false; n];
     for t in (0..body.triangles.len()).filter(|t| outer.binary_search(t).is_err()) {
         body.triangles[t].iter().for_each(|&v| inside_mouth[v as usize] = true);

@@ -10,51 +10,72 @@ use lifelike_core::image::LinearImage;
 use lifelike_core::matte::PersonMask;
 use lifelike_core::render::raster::NO_TRIANGLE;
 use lifelike_core::texture::stage::occlusion_mask;
-use lifelike_core::texture::{Lighting, TextureInput, TextureProfile, reconstruct_texture};
+use lifelike_core::texture::{Lighting, TextureInput, TextureProfile, TexturedSurface, reconstruct_texture};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
 
-#[test]
-fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
-    let body = BodyModel::load_default().unwrap();
-    let mut config = BoothConfig::new(7, CameraModel::Webcam720p);
-    config.resolution = Some((640, 360));
-    config.texture_size = 256;
-    config.wardrobe = Some(Wardrobe::Skirt);
-    let mut booth = SimulatedBooth::new(&body, config);
-    let frame = booth.grab().unwrap();
-    let truth = booth.ground_truth();
-    let camera = *truth.camera;
-    let mesh = truth.mesh;
-    let photo = LinearImage::from_srgb8(&frame.rgb);
-    let mask = PersonMask { width: camera.width, height: camera.height, inside: truth.mask.to_vec() };
-    let part: Vec<usize> = mesh
-        .joints
-        .iter()
-        .zip(&mesh.weights)
-        .map(|(j, w)| j[(0..4).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap()] as usize)
-        .collect();
-    let face_of_body = lifelike_core::geometry::prior::face_weights(&body);
-    let face: Vec<f32> =
-        mesh.source_vertex.iter().map(|&v| face_of_body.get(v as usize).copied().unwrap_or(0.0)).collect();
-    // The true surface stands in for the geometry stage's (its posed and A-pose spaces are the same here).
-    let run_with = |light, profile: &TextureProfile| {
+/// A simulated guest photographed at 640x360 with the booth's webcam, with what the texture stage needs of its true
+/// surface (which stands in for the geometry stage's: its posed and A-pose spaces are the same here).
+struct Photographed {
+    booth: SimulatedBooth,
+    photo: LinearImage,
+    mask: PersonMask,
+    /// Per vertex of the true surface: the bone that moves it most and how much of it is face.
+    part: Vec<usize>,
+    face: Vec<f32>,
+}
+
+impl Photographed {
+    fn new(body: &BodyModel, seed: u64, wardrobe: Wardrobe) -> Photographed {
+        let mut config = BoothConfig::new(seed, CameraModel::Webcam720p);
+        config.resolution = Some((640, 360));
+        config.texture_size = 256;
+        config.wardrobe = Some(wardrobe);
+        let mut booth = SimulatedBooth::new(body, config);
+        let photo = LinearImage::from_srgb8(&booth.grab().unwrap().rgb);
+        let truth = booth.ground_truth();
+        let (camera, mesh) = (truth.camera, truth.mesh);
+        let mask = PersonMask { width: camera.width, height: camera.height, inside: truth.mask.to_vec() };
+        let part = mesh
+            .joints
+            .iter()
+            .zip(&mesh.weights)
+            .map(|(j, w)| j[(0..4).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap()] as usize)
+            .collect();
+        let face_of_body = lifelike_core::geometry::prior::face_weights(body);
+        let face = mesh.source_vertex.iter().map(|&v| face_of_body.get(v as usize).copied().unwrap_or(0.0)).collect();
+        Photographed { booth, photo, mask, part, face }
+    }
+
+    fn texture(&self, body: &BodyModel, lighting: Lighting, profile: &TextureProfile) -> TexturedSurface {
+        let truth = self.booth.ground_truth();
         let input = TextureInput {
-            body: &body,
-            posed: &mesh.positions,
-            bind: &mesh.positions,
-            triangles: &mesh.triangles,
-            part: &part,
-            face: &face,
+            body,
+            posed: &truth.mesh.positions,
+            bind: &truth.mesh.positions,
+            triangles: &truth.mesh.triangles,
+            part: &self.part,
+            face: &self.face,
             face_normals: None,
-            camera,
-            photo: &photo,
-            mask: &mask,
-            lighting: light,
+            camera: *truth.camera,
+            photo: &self.photo,
+            mask: &self.mask,
+            lighting,
             size: 512,
             progress: None,
         };
         reconstruct_texture(&input, profile, &mut NoGuidance, 1).unwrap()
-    };
+    }
+}
+
+#[test]
+fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
+    let body = BodyModel::load_default().unwrap();
+    let guest = Photographed::new(&body, 7, Wardrobe::Skirt);
+    let (booth, mask) = (&guest.booth, &guest.mask);
+    let truth = booth.ground_truth();
+    let camera = *truth.camera;
+    let mesh = truth.mesh;
+    let run_with = |light, profile: &TextureProfile| guest.texture(&body, light, profile);
     let run = |light| run_with(light, &TextureProfile::ci());
     let lit = run(Lighting::AsIs);
     let delit = run(Lighting::Known(booth.light()));
@@ -63,7 +84,7 @@ fn de_lighting_recovers_the_true_albedo_where_the_photo_sees_the_guest() {
 
     // Compare where L_recon pulls: the baked colour at each trusted pixel's surface point against the truth there.
     let raster = lifelike_core::render::rasterize(&camera, &mesh.positions, &mesh.triangles);
-    let m_occ = occlusion_mask(&camera, &mesh.positions, &mesh.triangles, &mask);
+    let m_occ = occlusion_mask(&camera, &mesh.positions, &mesh.triangles, mask);
     let error = |textured: &lifelike_core::texture::TexturedSurface| {
         let (mut sum, mut n) = (0.0f64, 0usize);
         for i in 0..raster.triangle.len() {
@@ -191,4 +212,73 @@ fn a_parts_garment_colours_keep_checks_and_stripes_and_fold_a_print_or_shading_i
     let palette = garment_palette(&stripes);
     assert!(palette.len() == 2 && close(&palette, red) && close(&palette, green), "stripes and a collar: {palette:?}");
     assert!(garment_palette(&[]).is_empty());
+}
+
+#[test]
+fn long_hair_seen_beside_the_neck_falls_down_the_back_and_short_hair_leaves_the_back_to_the_shirt() {
+    let body = BodyModel::load_default().unwrap();
+    // (seed, wardrobe, whether the truth has hair below the chin at the back)
+    for (seed, wardrobe, long) in [(8, Wardrobe::Hair, true), (9, Wardrobe::Hair, true), (8, Wardrobe::Fitted, false)] {
+        let guest = Photographed::new(&body, seed, wardrobe);
+        let truth = guest.booth.ground_truth();
+        let mesh = truth.mesh;
+        let face = &guest.face;
+        let textured =
+            guest.texture(&body, Lighting::Known(guest.booth.light()), &TextureProfile::named("direct").unwrap());
+        // From behind, below the chin: the truth's hair pixels (its colour near the crown's) and the rest.
+        let chin =
+            (0..face.len()).filter(|&v| face[v] > 0.5).map(|v| mesh.positions[v].y).fold(f32::INFINITY, f32::min);
+        let top = mesh.positions.iter().map(|p| p.y).fold(f32::NEG_INFINITY, f32::max);
+        let behind = lifelike_core::camera::Camera::look_at(
+            Vec3::new(0.0, top - 0.3, -1.5),
+            Vec3::new(0.0, top - 0.3, 0.0),
+            Vec3::Y,
+            256,
+            256,
+            30.0,
+        );
+        let raster = lifelike_core::render::rasterize(&behind, &mesh.positions, &mesh.triangles);
+        let colours = |i: usize| {
+            let (t, b) = (raster.triangle[i], raster.barycentric[i]);
+            let tri = mesh.triangles[t as usize];
+            let point: Vec3 = (0..3).map(|k| b[k] * mesh.positions[tri[k] as usize]).sum();
+            let true_uv: glam::Vec2 = (0..3).map(|k| b[k] * mesh.uvs[tri[k] as usize]).sum();
+            let our_uv: glam::Vec2 = (0..3).map(|k| b[k] * textured.atlas.corner_uv[t as usize][k]).sum();
+            (point, truth.albedo.sample(true_uv), textured.albedo.sample(our_uv))
+        };
+        let pixels: Vec<usize> = (0..raster.triangle.len()).filter(|&i| raster.triangle[i] != NO_TRIANGLE).collect();
+        let crown: Vec<(Vec3, Vec3)> =
+            pixels.iter().map(|&i| colours(i)).filter(|(p, _, _)| p.y > top - 0.05).map(|(_, t, o)| (t, o)).collect();
+        let mean = |c: &[Vec3]| c.iter().sum::<Vec3>() / c.len() as f32;
+        let (true_hair, our_hair) = (
+            mean(&crown.iter().map(|c| c.0).collect::<Vec<_>>()),
+            mean(&crown.iter().map(|c| c.1).collect::<Vec<_>>()),
+        );
+        let below: Vec<(Vec3, Vec3, Vec3)> =
+            pixels.iter().map(|&i| colours(i)).filter(|(p, _, _)| p.y < chin - 0.02).collect();
+        // In √RGB, where dark colours (hair, a dark shirt) are as far apart as they look.
+        let sqrt = |c: Vec3| Vec3::new(c.x.max(0.0).sqrt(), c.y.max(0.0).sqrt(), c.z.max(0.0).sqrt());
+        let is_hair = |c: Vec3, hair: Vec3| (sqrt(c) - sqrt(hair)).abs().max_element() < 0.07;
+        let (hair_px, rest_px): (Vec<_>, Vec<_>) = below.iter().partition(|(_, t, _)| is_hair(*t, true_hair));
+        let share = |px: &[&(Vec3, Vec3, Vec3)]| {
+            px.iter().filter(|(_, _, o)| is_hair(*o, our_hair)).count() as f32 / px.len().max(1) as f32
+        };
+        let (on_hair, on_rest) = (share(&hair_px), share(&rest_px));
+        println!(
+            "seed {seed} {}: behind, below the chin, {} truth hair pixels of which {:.0}% hair-coloured in ours, \
+             {} other pixels of which {:.0}%",
+            wardrobe.name(),
+            hair_px.len(),
+            100.0 * on_hair,
+            rest_px.len(),
+            100.0 * on_rest
+        );
+        // Measured: 72% and 38% of the hair down the back (the photo cannot say how far it falls, nor how wide it
+        // spreads behind the shoulders), 0-8% of the rest (the hair's border); without the rule none of either.
+        if long {
+            assert!(hair_px.len() > 300, "seed {seed}: the truth's hair below the chin: {} px", hair_px.len());
+            assert!(on_hair > 0.33, "seed {seed}: {:.0}% of the hair down the back is hair-coloured", 100.0 * on_hair);
+        }
+        assert!(on_rest < 0.1, "seed {seed}: {:.0}% of the shirt's back is hair-coloured", 100.0 * on_rest);
+    }
 }

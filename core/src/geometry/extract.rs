@@ -18,7 +18,7 @@ use crate::dmtet::{Topology, decimate};
 use crate::error::{Error, Result};
 use crate::eval::surface::{Surface, SurfaceIndex};
 use crate::fit::FitResult;
-use crate::geometry::prior::{self, HangingGarment};
+use crate::geometry::prior::HangingGarment;
 use crate::image::LinearImage;
 use crate::mesh::{SkinnedMesh, vertex_normals};
 use crate::topology::EdgeTable;
@@ -142,29 +142,28 @@ const FACE_FAR: f32 = 0.05;
 /// DMTet grid's cells are as large as a nose, so the stage folds the face into creases, and nothing in a photo
 /// at this distance says more about the face's shape than the body model. Surface vertices near the body's face
 /// move onto it, blended by the face weight and by distance (a fringe or a hood off the face stays).
+/// `outer_skin` is the body's outer skin ([`crate::geometry::prior::outer_skin_triangles`], as vertex triples): its mouth's inside
+/// (lips, teeth, tongue) lies a few millimetres behind the lips, nearer than their front to a surface vertex the
+/// grid left just inside them, and pulled onto it the mouth and chin sank in by a centimetre or two.
 /// Returns how many vertices moved.
 pub fn face_from_body(
     positions: &mut [Vec3],
     triangles: &[[u32; 3]],
-    body: &BodyModel,
     posed_body: &[Vec3],
+    outer_skin: &[[u32; 3]],
     face: &[f32],
 ) -> Result<usize> {
-    // The body's outer skin only: its mouth's inside (lips, teeth, tongue) lies a few millimetres behind the lips,
-    // nearer than their front to a surface vertex the grid left just inside them, and pulled onto it the mouth
-    // and chin sank in by a centimetre or two.
-    let outer: Vec<[u32; 3]> = prior::outer_skin_triangles(body, face).into_iter().map(|t| body.triangles[t]).collect();
-    let surface = Surface::new("fitted body", posed_body, &outer)?;
+    let surface = Surface::new("fitted body", posed_body, outer_skin)?;
     let index = SurfaceIndex::build(&surface);
     // How much each surface vertex takes the body's face, from where it starts.
     let weight: Vec<f32> = positions
         .par_iter()
         .map(|&p| {
             let c = index.closest(p);
-            if c.distance >= FACE_FAR || c.triangle as usize >= outer.len() {
+            if c.distance >= FACE_FAR || c.triangle as usize >= outer_skin.len() {
                 return 0.0;
             }
-            let corners = outer[c.triangle as usize].map(|v| v as usize);
+            let corners = outer_skin[c.triangle as usize].map(|v| v as usize);
             let bary = barycentric(c.point, posed_body[corners[0]], posed_body[corners[1]], posed_body[corners[2]]);
             let on_face: f32 = (0..3).map(|i| bary[i] * face[corners[i]]).sum();
             on_face * ((FACE_FAR - c.distance) / (FACE_FAR - FACE_NEAR)).clamp(0.0, 1.0)

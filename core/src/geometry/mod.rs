@@ -97,7 +97,7 @@ pub struct GeometryProfile {
 const SURFACE_SMOOTHING: usize = 10;
 
 impl GeometryProfile {
-    /// What the booth runs: about half a minute on two cores.
+    /// What the booth runs: 10-20 s on two cores.
     pub fn booth() -> Self {
         let grid = HashGridConfig {
             dims: 3,
@@ -114,8 +114,11 @@ impl GeometryProfile {
             field: FieldConfig { grid, mlp },
             sdf_form: SdfForm::Residual,
             init_steps: 0,
-            t_coarse: 160,
-            t_fine: 60,
+            // Measured on the dev set (webcam, alone): 80 + 30 steps give 160 + 60's figures (Chamfer 1.19 against
+            // 1.20 cm, 4-view PSNR 18.86 against 18.80 dB, input view 26.55 against 26.38) in about 6 s less;
+            // 80 + 90 no better (18.85); coarse alone 0.5 dB worse in the 4 views and 1.1 in the input view.
+            t_coarse: 80,
+            t_fine: 30,
             lambda_sil: 1.0,
             lambda_edge: 0.5,
             lambda_depth: 2.0,
@@ -931,9 +934,8 @@ pub fn reconstruct_geometry_on(
     let (mut positions, triangles) =
         extract::clean_surface(&metres, &mesh.triangles, profile.max_triangles, profile.surface_smoothing)?;
     if profile.face_from_body {
-        let face = prior::face_weights(body);
         report.face_vertices =
-            extract::face_from_body(&mut positions, &triangles, body, &input.fit.posed_vertices[..nb], &face)?;
+            extract::face_from_body(&mut positions, &triangles, &input.fit.posed_vertices[..nb], &skin, &face)?;
     }
     report.triangles = triangles.len();
     report.timings.push(("extract", t.elapsed()));

@@ -260,11 +260,20 @@ fn is_leg(bone: &str) -> bool {
 }
 
 /// Shortest drop below the crotch that counts as a garment hanging round both legs (metres): a mask joined
-/// between the thighs just below the crotch is the thighs touching, or loose trousers' seat.
+/// between the thighs just below the crotch is the thighs touching.
+const MIN_SHORT_DROP: f32 = 0.05;
+/// A hanging garment's widest half-width stands at least this far beyond the legs' outer edges a little
+/// ([`HEM_STEP_BELOW`]) below its hem (metres). Simulated skirts, dresses and coats to mid-thigh: 3.7-6.9 cm; loose
+/// trousers, whose mask joins 10-15 cm below the crotch as a skirt's does: -1.7 to 0.9 cm.
+const MIN_HEM_STEP: f32 = 0.025;
+const HEM_STEP_BELOW: f32 = 0.04;
+/// Where the legs below the hem cannot be measured (a dress to the floor), the drop alone decides, from this
+/// length (metres).
 const MIN_HANGING_DROP: f32 = 0.10;
 
 /// A skirt, a dress or a long coat: where the person mask joins the legs below the crotch while the fitted legs
-/// leave a gap, the garment hangs from the hips round both legs, not round each. Its solid is stacked horizontal
+/// leave a gap, and its hem steps out from the legs below it, the garment hangs from the hips round both legs, not
+/// round each. Its solid is stacked horizontal
 /// ellipses, one per image row from the crotch to the hem: the mask's width across, and in depth the pelvis's own
 /// (seat to belly) grown by the garment's ease at the crotch (the mask's width there less the body's) and by as much
 /// as it has flared sideways since (a hanging garment stands off and flares all round, and the camera sees only its
@@ -390,8 +399,38 @@ impl HangingGarment {
         }
         let drop = sections.first().zip(sections.last()).map_or(0.0, |(a, b)| a.height - b.height);
         // The fitted legs must leave a real gap the mask fills (else the body already explains the mask).
-        if drop < MIN_HANGING_DROP || (uncovered_rows as f32) < 0.5 * sections.len() as f32 {
+        if drop < MIN_SHORT_DROP || (uncovered_rows as f32) < 0.5 * sections.len() as f32 {
             return None;
+        }
+        // A hanging garment's hem steps out from the legs below it; loose trousers' outline runs on past where
+        // their legs part. Where the legs below cannot be measured (a dress to the floor) a long drop decides.
+        let hem_step = {
+            // The legs' outer edges a little below the hem, each from its own leg's midline, at the hips' depth.
+            let widest = sections.iter().map(|s| s.half_width).fold(0.0f32, f32::max);
+            let y = sections[sections.len() - 1].height - HEM_STEP_BELOW;
+            let (l, r) = (along(hip_l, knee_l, ankle_l, y), along(hip_r, knee_r, ankle_r, y));
+            let ((pl, zl), (pr, zr)) = (camera.project(l), camera.project(r));
+            let row = (0.5 * (pl.y + pr.y)).floor() as i32;
+            let (a, b) = (pl.x.min(pr.x).floor() as i32, pl.x.max(pr.x).floor() as i32);
+            (zl > 0.0 && zr > 0.0 && in_mask(a, row) && in_mask(b, row)).then(|| {
+                let (mut a, mut b) = (a, b);
+                while in_mask(a - 1, row) {
+                    a -= 1;
+                }
+                while in_mask(b + 1, row) {
+                    b += 1;
+                }
+                let mid = 0.5 * (l + r);
+                let depth = camera.project(mid + away * (hip_centre_depth - mid.dot(away))).1;
+                let v = row as f32 + 0.5;
+                let (el, er) = (unproject(camera, a as f32, v, depth), unproject(camera, b as f32 + 1.0, v, depth));
+                widest - 0.5 * (er - el).dot(across).abs()
+            })
+        };
+        match hem_step {
+            Some(step) if step < MIN_HEM_STEP => return None,
+            None if drop < MIN_HANGING_DROP => return None,
+            _ => {}
         }
         // The garment stands off the hips all round by what the mask shows at their sides (its ease), and flares
         // all round by what it has gained sideways since the crotch.

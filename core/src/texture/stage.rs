@@ -28,6 +28,10 @@ use std::time::{Duration, Instant};
 
 /// Pixels searched around an unseen texel's projection for a trusted pixel of its own part.
 const CONTINUE_RADIUS: i64 = 10;
+/// How squarely the surface must face the camera (the cosine of its normal with the view ray) for the photo to
+/// be read there (m_occ and the seen texels). Dev webcam 4-view PSNR: 0.5 18.77, 0.3 18.85, 0.15 18.88 dB (input
+/// view 26.22, 26.55, 26.64): a grazing photo sample, de-lit, is still nearer the truth than the continuation.
+const FACING_MIN: f32 = 0.15;
 /// Garment colour clusters per part: at most this many, a new one only this far (in √RGB) from the others, and
 /// a cluster with less than this share of the part's pixels folded into the nearest other.
 const MAX_GARMENT_COLOURS: usize = 3;
@@ -35,6 +39,23 @@ const GARMENT_COLOUR_SPLIT: f32 = 0.12;
 const MIN_GARMENT_SHARE: f32 = 0.15;
 /// The unseen head above this fraction of the seen head's height (jaw to crown) is hair.
 const HAIR_FROM: f32 = 0.2;
+/// Long hair is looked for this far to each side of the face (in face widths) and at most this far below the
+/// chin (in face heights: about 40 cm).
+const HAIR_BESIDE_FACE: f32 = 0.75;
+const HAIR_BELOW_CHIN: f32 = 3.0;
+/// Long hair is hair seen at least this far below the chin (in face heights: about a centimetre; the dev set's
+/// long hair 0.10, a short-haired guest's hair ends at the jaw 0.02).
+const HAIR_MIN_BELOW_CHIN: f32 = 0.07;
+/// A pixel is hair-like within this √RGB distance of the hair's colour (two garment colours' split) and this
+/// share of its distance to the face's skin.
+const HAIR_LIKE: f32 = 2.0 * GARMENT_COLOUR_SPLIT;
+const HAIR_NEARER_THAN_SKIN: f32 = 0.5;
+/// Long hair's outermost strands below the chin span at least this many face widths (the dev set's long hair
+/// 2.0; the neck's own skin, read as blond hair, 1.0).
+const HAIR_WIDER_THAN_FACE: f32 = 1.5;
+/// How far long hair resting on the shoulders falls behind them below where the photo last sees it (metres): the
+/// shoulders' top stands about this far above the shoulder joints, which such hair reaches at least.
+const HAIR_BEHIND_SHOULDERS: f32 = 0.06;
 /// De-lit face skin may be this much brighter than the face's median skin: skin's own albedo varies by 10-15%
 /// over a face (cheeks, nose, forehead); on the dev guests 1.1-1.3 all remove the de-lighting's rings.
 const FACE_HIGHLIGHT: f32 = 1.2;
@@ -292,7 +313,7 @@ pub struct TexturedSurface {
 
 /// m_occ of L_recon: the input view's pixels that may pull on Ψ_c. A pixel counts when the surface covers it,
 /// the photo's mask has it at least 2 px inside the person (outline pixels mix in the backdrop), the surface
-/// there faces the camera (grazing views smear), and it is more than 2 px from an occlusion boundary of the
+/// there faces the camera (not grazing: [`FACING_MIN`]), and it is more than 2 px from an occlusion boundary of the
 /// surface — where a small misalignment of the geometry paints one part with another's colour (the paper's
 /// "self-occluded areas").
 pub fn occlusion_mask(camera: &Camera, posed: &[Vec3], triangles: &[[u32; 3]], mask: &PersonMask) -> Vec<bool> {
@@ -343,7 +364,7 @@ fn occlusion_mask_of(
                 return false;
             }
             let (n, c) = face_normal(t);
-            n.dot((eye - c).normalize_or_zero()) > 0.3
+            n.dot((eye - c).normalize_or_zero()) > FACING_MIN
         })
         .collect()
 }
@@ -574,7 +595,7 @@ pub fn reconstruct_texture(
         }
         let pixel = (py as u32 * w + px as u32) as usize;
         let visible = raster.triangle[pixel] != NO_TRIANGLE && z <= raster.depth[pixel] + 0.01;
-        if visible && n.dot((eye - p).normalize_or_zero()) > 0.3 && delit[pixel].is_some() {
+        if visible && n.dot((eye - p).normalize_or_zero()) > FACING_MIN && delit[pixel].is_some() {
             let observed = sample_trusted(input.photo, &m_occ, xy).unwrap_or(input.photo.pixels[pixel]);
             let c = if is_face(tri, b) { delight_face(observed, n) } else { delight(observed, n) };
             part_sum[part].0 += c;
@@ -661,6 +682,93 @@ pub fn reconstruct_texture(
             None => break mean_colour,
         }
     };
+    // Long hair: where the photo shows hair falling beside the face below the chin, the back it hides is hair
+    // too, between its outermost strands (the hair's span per row, from the chin down while a row has hair in it);
+    // where the hair rests on the shoulders (the person goes on below its lowest row) it falls behind them, down
+    // to HAIR_BEHIND_SHOULDERS below the height where it meets them.
+    struct LongHair {
+        first_row: i64,
+        spans: Vec<(i64, i64)>,
+        /// World height below which the hair stops, behind the shoulders.
+        bottom: f32,
+    }
+    let long_hair: Option<LongHair> = hair.zip(skin).and_then(|(hair, skin)| {
+        let face_pixels: Vec<usize> =
+            trusted.iter().copied().filter(|&i| is_face(raster.triangle[i], raster.barycentric[i])).collect();
+        if face_pixels.len() < 100 {
+            return None;
+        }
+        let (mut x0, mut x1, mut y0, mut y1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
+        for &i in &face_pixels {
+            let (x, y) = ((i as u32 % w) as i64, (i as u32 / w) as i64);
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+        let reach = (HAIR_BESIDE_FACE * (x1 - x0) as f32) as i64;
+        let max_rows = (HAIR_BELOW_CHIN * (y1 - y0) as f32) as i64;
+        // A pixel is hair-like near the hair's colour and well nearer it than the face's skin (blond hair and a
+        // neck's skin lie close), in √RGB (as the garment palettes), where dark colours, hair's and a dark shirt's,
+        // lie as far apart as they look.
+        let root = |c: Vec3| c.max(Vec3::ZERO).powf(0.5);
+        let hair_like = |c: Vec3| {
+            let (d_hair, d_skin) = (root(c).distance(root(hair)), root(c).distance(root(skin)));
+            d_hair < HAIR_LIKE && d_hair < HAIR_NEARER_THAN_SKIN * d_skin
+        };
+        let mut spans = Vec::new();
+        let mut heights = Vec::new();
+        for y in y1..(y1 + max_rows).min(h as i64) {
+            // Every pixel of the person the surface covers, not only the trusted ones: strands a few pixels wide
+            // lie within the outline's margin.
+            let row: Vec<(i64, f32)> = ((x0 - reach).max(0)..(x1 + reach).min(w as i64))
+                .filter_map(|x| {
+                    let q = (y as u32 * w + x as u32) as usize;
+                    let (tri, b) = (raster.triangle[q], raster.barycentric[q]);
+                    (input.mask.inside[q]
+                        && tri != NO_TRIANGLE
+                        && hair_like(delight(input.photo.pixels[q], normal_at(tri, b))))
+                    .then(|| (x, at(posed, tri, b).y))
+                })
+                .collect();
+            // Hair falls beside the neck, not across it: a row hair-like over the face's middle third is a garment
+            // (or a beard) of the hair's colour, and the hair's rows end there.
+            let (m0, m1) = (x0 + (x1 - x0) / 3, x1 - (x1 - x0) / 3);
+            let across = row.iter().filter(|(x, _)| (m0..=m1).contains(x)).count() as i64;
+            if row.len() < 2 || 2 * across > m1 - m0 + 1 {
+                break;
+            }
+            // Between the outermost strands of this row and those above it (a strand may end on a shoulder
+            // before the other).
+            let (l, r) = spans.last().copied().unwrap_or((i64::MAX, i64::MIN));
+            spans.push((l.min(row[0].0), r.max(row[row.len() - 1].0)));
+            heights = row.iter().map(|r| r.1).collect();
+        }
+        // Hair seen for less than about a centimetre below the chin is short hair's ends at the jaw, not hair falling.
+        if (spans.len() as f32) < HAIR_MIN_BELOW_CHIN * (y1 - y0) as f32 {
+            return None;
+        }
+        let &(l, r) = spans.last()?;
+        // Hair falling beside the neck lies outside it, and the neck is narrower than the face.
+        if ((r - l + 1) as f32) < HAIR_WIDER_THAN_FACE * (x1 - x0 + 1) as f32 {
+            return None;
+        }
+        let below = (y1 + spans.len() as i64 + 1).min(h as i64 - 1);
+        let person_below = (l..=r).filter(|&x| input.mask.inside[(below as u32 * w + x as u32) as usize]).count();
+        let lowest = heights.iter().sum::<f32>() / heights.len() as f32;
+        let bottom = if 2 * person_below as i64 > r - l + 1 { lowest - HAIR_BEHIND_SHOULDERS } else { lowest };
+        Some(LongHair { first_row: y1, spans, bottom })
+    });
+    let behind_long_hair = |tri: u32, b: [f32; 3]| -> bool {
+        let Some(hair) = &long_hair else { return false };
+        let p = at(posed, tri, b);
+        if normal_at(tri, b).dot(eye - p) >= 0.0 || p.y < hair.bottom {
+            return false;
+        }
+        let (xy, _) = camera.project(p);
+        let (x, y) = (xy.x.floor() as i64, xy.y.floor() as i64);
+        // Above the chin's row (the neck's back) the first row's span, below the last row's the last's.
+        let row = (y - hair.first_row).clamp(0, hair.spans.len() as i64 - 1) as usize;
+        let (l, r) = hair.spans[row];
+        x >= l && x <= r
+    };
     let (mut cont_points, mut cont_colours) = (Vec::new(), Vec::new());
     // Per texel its seen colour; the unseen ones' points and targets in texel order.
     let mut targets: Vec<Option<Vec3>> = Vec::with_capacity(texels.len());
@@ -671,6 +779,7 @@ pub fn reconstruct_texture(
                 targets.push(Some(c));
                 continue;
             }
+            Seen::No(_) if hair.is_some() && !is_face(tri, b) && behind_long_hair(tri, b) => hair.expect("checked"),
             Seen::No(Some(c)) => c,
             Seen::No(None) if skin.is_some() && is_face(tri, b) => skin.expect("checked"),
             Seen::No(None) => match hair {
