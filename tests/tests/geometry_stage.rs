@@ -620,3 +620,43 @@ fn the_outer_skin_closes_the_mouth_and_eye_pockets_and_keeps_every_triangle_off_
         assert!(full.signed_distance(p) > 0.0 && outer.signed_distance(p) < 0.0, "at {p:?}");
     }
 }
+
+#[test]
+fn a_surface_posed_with_an_arm_twisted_half_a_turn_unposes_near_the_body() {
+    // A guest cut by the frame was fitted with both upper arms twisted about half a turn against the chest (the
+    // twist leaves the silhouette as it is). At the armpit a vertex's blend of the arm's and the chest's skinning
+    // matrices is then near singular (determinant 3e-5), and inverting it threw vertices 20 m away; the atlas's
+    // flood fill over their triangles ran for minutes. Here the fitted body itself, so twisted, is rigged as a
+    // clothed surface: every vertex un-poses to within 15 cm of the bind body's box (an arm's vertex un-posed
+    // with its heaviest bone alone lands on that bone's own rest place, inside the box).
+    use lifelike_core::body::skin_vertices;
+    use lifelike_core::geometry::extract::clothed_avatar;
+    let (_, r) = fitted_guest(101);
+    let mut fit = clone_fit(&r.prior.fit);
+    for arm in ["mixamorig:LeftArm", "mixamorig:RightArm"] {
+        let bone = body().bone_index(arm).expect("the body's arms");
+        let along = fit.skeleton.direction(&fit.pose, bone);
+        fit.skeleton.rotate_in_world(
+            &mut fit.pose,
+            bone,
+            glam::Quat::from_axis_angle(along, 0.97 * std::f32::consts::PI),
+        );
+    }
+    fit.posed_vertices = skin_vertices(body(), &fit.bind_vertices, &fit.skeleton.skinning_matrices(&fit.pose));
+    let nb = body().body_vertex_count;
+    let positions = &fit.posed_vertices[..nb];
+    let rigged = clothed_avatar(body(), &fit, positions, &body().triangles, None, r.prior.texture.albedo.clone())
+        .expect("a twisted arm un-poses");
+    let (lo, hi) = fit.bind_vertices[..nb]
+        .iter()
+        .fold((glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let outside = rigged
+        .avatar
+        .mesh
+        .positions
+        .iter()
+        .map(|&p| (lo - p).max(p - hi).max(glam::Vec3::ZERO).length())
+        .fold(0.0f32, f32::max);
+    println!("an arm twisted half a turn: furthest un-posed vertex {:.3} m outside the bind body", outside);
+    assert!(outside < 0.15, "{outside} m");
+}

@@ -205,6 +205,15 @@ const HIPS_CARRY_FROM: f32 = 0.01;
 const HIPS_CARRY_RAMP: f32 = 0.05;
 /// A triangle whose transferred UVs span more than this (UV units) straddles a seam.
 const SEAM_UV_SPAN: f32 = 0.05;
+/// Below this determinant a vertex's blended skinning matrix is too near singular to invert, and the vertex
+/// un-poses with its heaviest bone alone. Two rotations blended half and half have determinant cos(θ/2) for the
+/// angle θ between them: 0.2 is about 157 degrees, far past any joint's bend, but what a fit that twisted an upper
+/// arm half a turn against the chest gives at the armpit (a guest cut by the frame: det 3e-5, vertices thrown
+/// 20 m away, and the atlas's flood fill ran for minutes over their triangles).
+const MIN_BLEND_DETERMINANT: f32 = 0.2;
+/// How far an un-posed vertex may lie outside the bind body's box (metres): a long coat's hem or a hood stays
+/// well inside it; beyond it the un-posing failed, and the stage gives way to the body prior.
+const MAX_BIND_OUTSIDE_BODY: f32 = 0.5;
 
 /// A rigged clothed surface: the avatar, and for each of its mesh vertices the surface vertex it copies (seam
 /// duplicates repeat one).
@@ -352,11 +361,26 @@ pub fn clothed_avatar(
                 t += skinning[j[k] as usize].translation * w[k];
             }
             let blended = Affine3A { matrix3: m, translation: t };
-            if blended.matrix3.determinant().abs() < 1e-6 { p } else { blended.inverse().transform_point3(p) }
+            if blended.matrix3.determinant() < MIN_BLEND_DETERMINANT {
+                skinning[j[0] as usize].inverse().transform_point3(p)
+            } else {
+                blended.inverse().transform_point3(p)
+            }
         })
         .collect();
     if bind.iter().any(|p| !p.is_finite()) {
         return Err(Error::Invalid("geometry stage: un-posing the clothed surface gave non-finite vertices".into()));
+    }
+    let (lo, hi) = fit
+        .bind_vertices
+        .iter()
+        .take(nb)
+        .fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let outside = bind.iter().map(|&p| (lo - p).max(p - hi).max(Vec3::ZERO).length()).fold(0.0f32, f32::max);
+    if outside > MAX_BIND_OUTSIDE_BODY {
+        return Err(Error::Invalid(format!(
+            "geometry stage: un-posing the clothed surface put a vertex {outside:.2} m outside the body's bind pose"
+        )));
     }
     // UVs from the closest body point; seam-straddling triangles get their own corners.
     let uv_of = |t: u32, bary: [f32; 3]| -> Vec2 {
