@@ -10,7 +10,7 @@ use lifelike_core::image::LinearImage;
 use lifelike_core::matte::PersonMask;
 use lifelike_core::render::raster::NO_TRIANGLE;
 use lifelike_core::texture::stage::occlusion_mask;
-use lifelike_core::texture::{Lighting, TextureInput, TextureProfile, TexturedSurface, reconstruct_texture};
+use lifelike_core::texture::{Lighting, Pattern, TextureInput, TextureProfile, TexturedSurface, reconstruct_texture};
 use lifelike_sim::{BoothConfig, CameraModel, SimulatedBooth, Wardrobe};
 
 /// A simulated guest photographed at 640x360 with the booth's webcam, with what the texture stage needs of its true
@@ -280,5 +280,70 @@ fn long_hair_seen_beside_the_neck_falls_down_the_back_and_short_hair_leaves_the_
             assert!(on_hair > 0.33, "seed {seed}: {:.0}% of the hair down the back is hair-coloured", 100.0 * on_hair);
         }
         assert!(on_rest < 0.1, "seed {seed}: {:.0}% of the shirt's back is hair-coloured", 100.0 * on_rest);
+    }
+}
+
+#[test]
+fn stripes_and_checks_carry_round_to_the_back_at_their_own_height() {
+    // The unseen back continues the photo's front at the back texel's own height and side: the camera's ray
+    // through a back texel meets the front 2-3 cm higher or lower (the body's depth times the ray's slope), half
+    // a stripe of these shirts. Behind the torso, each truth pixel of the top is one of its two colours; ours
+    // should be the same one.
+    let body = BodyModel::load_default().unwrap();
+    for seed in [6, 24, 35, 19] {
+        let guest = Photographed::new(&body, seed, Wardrobe::Fitted);
+        let outfit = &guest.booth.subject().expect("a sampled guest").outfit;
+        assert!(
+            matches!(outfit.pattern, Pattern::Stripes(_) | Pattern::Checks(_)),
+            "seed {seed}: {:?}",
+            outfit.pattern
+        );
+        let truth = guest.booth.ground_truth();
+        let mesh = truth.mesh;
+        let textured =
+            guest.texture(&body, Lighting::Known(guest.booth.light()), &TextureProfile::named("direct").unwrap());
+        let chest = body.keypoints(&truth.subject.unwrap().posed_vertices)[5].y - 0.1;
+        let behind = lifelike_core::camera::Camera::look_at(
+            Vec3::new(0.0, chest, -1.5),
+            Vec3::new(0.0, chest, 0.0),
+            Vec3::Y,
+            256,
+            256,
+            30.0,
+        );
+        let raster = lifelike_core::render::rasterize(&behind, &mesh.positions, &mesh.triangles);
+        let sqrt = |c: Vec3| Vec3::new(c.x.max(0.0).sqrt(), c.y.max(0.0).sqrt(), c.z.max(0.0).sqrt());
+        let which = |c: Vec3| {
+            let d = outfit.top.map(|t| (sqrt(c) - sqrt(t)).length());
+            (usize::from(d[1] < d[0]), d[0].min(d[1]))
+        };
+        let (mut agree, mut total) = (0usize, 0usize);
+        for i in 0..raster.triangle.len() {
+            let t = raster.triangle[i];
+            if t == NO_TRIANGLE {
+                continue;
+            }
+            let (b, tri) = (raster.barycentric[i], mesh.triangles[t as usize]);
+            let true_uv: glam::Vec2 = (0..3).map(|k| b[k] * mesh.uvs[tri[k] as usize]).sum();
+            let (stripe, off) = which(truth.albedo.sample(true_uv));
+            // The top's own pixels only (not the arms' skin, the trousers or a border's blend).
+            if off > 0.05 {
+                continue;
+            }
+            let our_uv: glam::Vec2 = (0..3).map(|k| b[k] * textured.atlas.corner_uv[t as usize][k]).sum();
+            agree += usize::from(which(textured.albedo.sample(our_uv)).0 == stripe);
+            total += 1;
+        }
+        let share = agree as f32 / total.max(1) as f32;
+        println!(
+            "seed {seed} {:?}: behind, {total} pixels of the top, {:.0}% the truth's colour",
+            outfit.pattern,
+            100.0 * share
+        );
+        assert!(total > 2000, "seed {seed}: {total} pixels of the top behind");
+        // Measured: stripes 89-90% (78-83% where the camera's ray met the front), checks 79% (68%); what is left
+        // is the borders (a stripe's edge moves with the fold of the cloth) and the back behind the arms.
+        let least = if matches!(outfit.pattern, Pattern::Stripes(_)) { 0.86 } else { 0.74 };
+        assert!(share > least, "seed {seed}: {:.0}% of the top's back the truth's colour", 100.0 * share);
     }
 }

@@ -613,6 +613,23 @@ pub fn reconstruct_texture(
         // because its parts do not end at the same height front and back: at the waist the back's texels are the
         // hips' where the front's pixels are the spine's, and the nearest hips pixel, the skirt below, painted a
         // skirt-coloured band across the shirt's back.
+        // Looked up at the front of the body at the texel's own height and side, not where the camera's ray
+        // through it meets the front: that ray slopes, and meets the front higher or lower by the body's depth
+        // between them times the slope (2-3 cm at the waist for a camera at chest height 2.5 m away), so a
+        // stripe's back took the colour of the stripe above or below it. The texel moved to the depth of the
+        // front pixel it projects onto (along world z, towards the guest's front), if that pixel is of its own
+        // cloth, projects onto the front pixel at its height.
+        let (px, py) = {
+            let (tri_front, b_front) = (raster.triangle[pixel], raster.barycentric[pixel]);
+            if tri_front != NO_TRIANGLE && joined(part, part_of(tri_front, b_front)) {
+                let front = at(posed, tri_front, b_front);
+                let (xy, z) = camera.project(Vec3::new(p.x, p.y, front.z));
+                let (qx, qy) = (xy.x.floor() as i64, xy.y.floor() as i64);
+                if z > 0.0 && qx >= 0 && qy >= 0 && qx < w as i64 && qy < h as i64 { (qx, qy) } else { (px, py) }
+            } else {
+                (px, py)
+            }
+        };
         let mut best: Option<(i64, Vec3, usize)> = None;
         for dy in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
             for dx in -CONTINUE_RADIUS..=CONTINUE_RADIUS {
