@@ -47,6 +47,11 @@ impl SeamSplit {
     }
 }
 
+/// Axis-aligned bounds (lowest and highest corner) of `points`.
+pub fn bounds_of(points: &[Vec3]) -> (Vec3, Vec3) {
+    points.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| (lo.min(p), hi.max(p)))
+}
+
 /// Area-weighted vertex normals; a vertex with no area around it gets +Y rather than NaN.
 pub fn vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
     let mut normals = vec![Vec3::ZERO; positions.len()];
@@ -116,9 +121,7 @@ impl SkinnedMesh {
 
     /// Axis-aligned bounds of the positions.
     pub fn bounds(&self) -> (Vec3, Vec3) {
-        self.positions
-            .iter()
-            .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| (lo.min(p), hi.max(p)))
+        bounds_of(&self.positions)
     }
 
     /// The same mesh with new positions for its body vertices (a posed body), normals recomputed.

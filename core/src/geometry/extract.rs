@@ -20,7 +20,7 @@ use crate::eval::surface::{Surface, SurfaceIndex};
 use crate::fit::FitResult;
 use crate::geometry::prior::HangingGarment;
 use crate::image::LinearImage;
-use crate::mesh::{SkinnedMesh, vertex_normals};
+use crate::mesh::{SkinnedMesh, bounds_of, vertex_normals};
 use crate::topology::EdgeTable;
 use glam::{Affine3A, Mat3A, Vec2, Vec3, Vec3A};
 use rayon::prelude::*;
@@ -371,11 +371,7 @@ pub fn clothed_avatar(
     if bind.iter().any(|p| !p.is_finite()) {
         return Err(Error::Invalid("geometry stage: un-posing the clothed surface gave non-finite vertices".into()));
     }
-    let (lo, hi) = fit
-        .bind_vertices
-        .iter()
-        .take(nb)
-        .fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let (lo, hi) = bounds_of(&fit.bind_vertices[..nb.min(fit.bind_vertices.len())]);
     let outside = bind.iter().map(|&p| (lo - p).max(p - hi).max(Vec3::ZERO).length()).fold(0.0f32, f32::max);
     if outside > MAX_BIND_OUTSIDE_BODY {
         return Err(Error::Invalid(format!(

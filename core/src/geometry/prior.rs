@@ -13,7 +13,7 @@ use crate::body::{BodyModel, Skeleton};
 use crate::camera::Camera;
 use crate::fit::FitResult;
 use crate::matte::PersonMask;
-use crate::mesh::vertex_normals;
+use crate::mesh::{bounds_of, vertex_normals};
 use crate::render::raster::{NO_TRIANGLE, rasterize, rasterize_parallel};
 use crate::topology::EdgeTable;
 use glam::{Vec2, Vec3};
@@ -227,9 +227,7 @@ pub fn outer_skin_triangles(body: &BodyModel, face: &[f32]) -> Vec<usize> {
     if face_vertices.is_empty() {
         return (0..body.triangles.len()).collect();
     }
-    let (lo, hi) = face_vertices
-        .iter()
-        .fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let (lo, hi) = bounds_of(&face_vertices);
     let (centre, radius) = (0.5 * (lo + hi), 0.5 * (hi - lo).length());
     let mut seen = vec![false; body.triangles.len()];
     for (yaw, pitch) in FACE_VIEWS {

@@ -508,19 +508,19 @@ pub fn reconstruct_texture(
     };
     // The face's skin, from its de-lit pixels: the median luminance and the photo's median chromaticity (de-lighting
     // divides by one shading per pixel, so it keeps the photo's chromaticity).
+    let face_pixels: Vec<usize> =
+        trusted.iter().copied().filter(|&i| is_face(raster.triangle[i], raster.barycentric[i])).collect();
     let skin = light.and_then(|_| {
-        let face: Vec<usize> =
-            trusted.iter().copied().filter(|&i| is_face(raster.triangle[i], raster.barycentric[i])).collect();
-        if face.len() < 100 {
+        if face_pixels.len() < 100 {
             return None;
         }
-        let mut brightness: Vec<f32> = face
+        let mut brightness: Vec<f32> = face_pixels
             .iter()
             .map(|&i| luminance(delight(input.photo.pixels[i], normal_at(raster.triangle[i], raster.barycentric[i]))))
             .collect();
         let mid = brightness.len() / 2;
         let brightness = *brightness.select_nth_unstable_by(mid, f32::total_cmp).1;
-        let chroma = median(face.iter().map(|&i| chromaticity(input.photo.pixels[i])).collect())?;
+        let chroma = median(face_pixels.iter().map(|&i| chromaticity(input.photo.pixels[i])).collect())?;
         Some((brightness, chroma))
     });
     // Skin on the face brighter than the face's own skin by more than FACE_HIGHLIGHT is not albedo: where the
@@ -710,8 +710,6 @@ pub fn reconstruct_texture(
         bottom: f32,
     }
     let long_hair: Option<LongHair> = hair.zip(skin).and_then(|(hair, skin)| {
-        let face_pixels: Vec<usize> =
-            trusted.iter().copied().filter(|&i| is_face(raster.triangle[i], raster.barycentric[i])).collect();
         if face_pixels.len() < 100 {
             return None;
         }
